@@ -1,0 +1,175 @@
+"""The hydraulic arm plant: MuJoCo rigid body + chamber pressures integrated in the same step."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from . import callbacks
+from .dynamics import ArmDynamics
+from .model import ModelIds, build_model, set_payload
+from .params import ArmParams, JOINT_NAMES, default_params
+
+DEFAULT_POSE = (0.0, 0.0, -1.57)
+
+
+class SimulationDiverged(RuntimeError):
+    """The plant state became non-finite. Carries the time and the last state."""
+
+    def __init__(self, t: float, qpos, qvel, act, message: str = ""):
+        self.t, self.qpos, self.qvel, self.act = t, np.array(qpos), np.array(qvel), np.array(act)
+        super().__init__(message or (f"simulation diverged at t = {t:.6f} s: q = {self.qpos}, qd = {self.qvel}, "
+                                     f"(P1, P2) = {self.act}"))
+
+
+def check_command(u, n_joints: int = 3) -> np.ndarray:
+    """A valve command as a (3,) float array, or a ValueError naming what is wrong."""
+    try:
+        arr = np.asarray(u, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"valve command u must be {n_joints} numbers (volts); got {u!r}") from None
+    if arr.shape != (n_joints,):
+        raise ValueError(f"valve command u must have shape ({n_joints},) (swing, boom, stick volts); got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"valve command u must be finite; got {arr.tolist()}")
+    return arr
+
+
+def holding_pressures(force, params: ArmParams):
+    """Chamber pressures (P1, P2) that give rod force ``force`` with P1 + P2 = Ps.
+
+    With the valve closed any pair with A1 P1 - A2 P2 = F holds the arm; splitting the supply
+    pressure between the chambers keeps both well inside (Pr, Ps) over the arm's load range.
+    """
+    force = np.asarray(force, dtype=float)
+    P1 = (force + params.A2 * params.Ps) / (params.A1 + params.A2)
+    return P1, params.Ps - P1
+
+
+class HydraulicArm:
+    """Three-cylinder hydraulic arm on MuJoCo.
+
+    >>> arm = HydraulicArm(payload=0.0)
+    >>> arm.reset(q=(0.0, 0.0, -1.57))
+    >>> arm.step([0.5, 0.0, 0.0], n=4)
+    """
+
+    def __init__(self, payload: float = 0.0, params: ArmParams | None = None, timestep: float | None = None):
+        self.params = default_params() if params is None else params
+        if not isinstance(self.params, ArmParams):
+            raise ValueError(f"params must be an ArmParams; got {type(self.params).__name__}")
+        self.model = build_model(self.params, payload=payload, timestep=timestep)
+        self.data = mujoco.MjData(self.model)
+        self.ids = ModelIds(self.model)
+        self.dynamics = ArmDynamics(self.model, self.params)
+        self._payload = float(payload)
+        self._warn = [mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                      mujoco.mjtWarning.mjWARN_BADQVEL]
+        callbacks.install()
+        self.reset()
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def payload(self) -> float:
+        return self._payload
+
+    @payload.setter
+    def payload(self, value: float) -> None:
+        set_payload(self.model, value)
+        self._payload = float(value)
+
+    @property
+    def joint_range(self) -> np.ndarray:
+        return self.model.jnt_range[self.ids.joints].copy()
+
+    @property
+    def timestep(self) -> float:
+        return float(self.model.opt.timestep)
+
+    # ------------------------------------------------------------------ simulation
+    def reset(self, q=DEFAULT_POSE, P1=None, P2=None) -> None:
+        """At rest at q, with chamber pressures that hold the arm still there (unless given)."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (3,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"reset pose q must be 3 finite angles (rad); got {q!r}")
+        lo, hi = self.joint_range.T
+        for j, name in enumerate(JOINT_NAMES):
+            if not lo[j] <= q[j] <= hi[j]:
+                raise ValueError(f"reset pose q[{j}] ({name}) = {q[j]} rad is outside the joint range "
+                                 f"[{lo[j]}, {hi[j]}]")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.ids.qpos] = q
+        force = self.dynamics.gravity(q, self._payload) / self.dynamics.dxdq(q)
+        hP1, hP2 = holding_pressures(force, self.params)
+        P1 = hP1 if P1 is None else np.broadcast_to(np.asarray(P1, dtype=float), (3,))
+        P2 = hP2 if P2 is None else np.broadcast_to(np.asarray(P2, dtype=float), (3,))
+        d.act[self.ids.actadr] = P1
+        d.act[self.ids.actadr + 1] = P2
+        mujoco.mj_forward(m, d)
+
+    def step(self, u, n: int = 1) -> None:
+        """Hold valve command u [V] (saturated at +-u_max by the plant) for n plant steps."""
+        u = check_command(u)
+        if int(n) != n or n < 1:
+            raise ValueError(f"n must be a positive integer number of plant steps; got {n!r}")
+        d = self.data
+        d.ctrl[self.ids.actuators] = u
+        mujoco.mj_step(self.model, d, int(n))
+        self._check_finite()
+
+    def _check_finite(self) -> None:
+        d = self.data
+        bad = any(d.warning[w].number for w in self._warn)
+        if bad or not (np.isfinite(d.qvel).all() and np.isfinite(d.act).all() and np.isfinite(d.qpos).all()):
+            raise SimulationDiverged(d.time, d.qpos, d.qvel, d.act)
+
+    # ------------------------------------------------------------------ state (SI units, copies)
+    @property
+    def t(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.sensordata[self.ids.sensor_q].copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self.data.sensordata[self.ids.sensor_qd].copy()
+
+    @property
+    def P1(self) -> np.ndarray:
+        return self.data.act[self.ids.actadr].copy()
+
+    @property
+    def P2(self) -> np.ndarray:
+        return self.data.act[self.ids.actadr + 1].copy()
+
+    @property
+    def x(self) -> np.ndarray:
+        """Cylinder displacements x = L - L0 [m]."""
+        return self.data.sensordata[self.ids.sensor_L] - self.dynamics.chain.L0
+
+    @property
+    def xd(self) -> np.ndarray:
+        return self.data.sensordata[self.ids.sensor_Ld].copy()
+
+    @property
+    def u(self) -> np.ndarray:
+        return self.data.ctrl[self.ids.actuators].copy()
+
+    @property
+    def cylinder_force(self) -> np.ndarray:
+        return self.data.actuator_force[self.ids.actuators].copy()
+
+    def get_state(self) -> np.ndarray:
+        """Full physics state (time, qpos, qvel, act = pressures) for exact save/restore."""
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        out = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, out, spec)
+        return out
+
+    def set_state(self, state) -> None:
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        mujoco.mj_setState(self.model, self.data, np.asarray(state, dtype=float), spec)
+        mujoco.mj_forward(self.model, self.data)

@@ -1,0 +1,192 @@
+"""Closed-loop runs: a digital controller at a fixed rate, zero-order hold over several plant steps.
+
+The controller reads the MuJoCo sensors (joint angle and velocity) and the chamber pressures
+(the actuator activations), with the case's seeded noise applied to what it reads only. Everything
+is logged at the controller rate into arrays (time, joint) and returned as a :class:`RunResult`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .cases import Case, get_case
+from .model import build_model
+from .dynamics import ArmDynamics
+from .params import ArmParams, JOINT_NAMES, default_params
+from .plant import HydraulicArm, SimulationDiverged
+from .trajectory import ReferenceMotion, reference_eval
+
+CONTROL_DT = 1e-3      # controller period [s] (1 kHz)
+PLANT_DT = 2.5e-4      # plant step [s]: 4 plant steps per controller sample (see README, "time step")
+SETTLE_TIME = 0.5      # metrics "after the first 0.5 s"
+
+
+@dataclasses.dataclass
+class RunResult:
+    """One closed-loop run, arrays sampled at the controller rate (N samples, 3 joints)."""
+
+    case: str
+    controller: str
+    t: np.ndarray
+    q: np.ndarray
+    q_des: np.ndarray
+    qd: np.ndarray
+    qd_des: np.ndarray
+    u: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    q_meas: np.ndarray
+    theta_hat: np.ndarray
+    theta_names: tuple
+    payload: float
+    wall_time: float = 0.0
+    diverged: str | None = None
+    cavitation_samples: int = 0
+    theta_true: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def e(self) -> np.ndarray:
+        return self.q - self.q_des
+
+    def metrics(self) -> dict:
+        e = self.e
+        late = self.t >= SETTLE_TIME
+        out = {
+            "case": self.case,
+            "controller": self.controller,
+            "joints": list(JOINT_NAMES),
+            "max_abs_e": np.max(np.abs(e), axis=0).tolist(),
+            "rms_e": np.sqrt(np.mean(e ** 2, axis=0)).tolist(),
+            "max_abs_e_after_0.5s": (np.max(np.abs(e[late]), axis=0) if late.any() else np.full(3, np.nan)).tolist(),
+            "duration": float(self.t[-1]) if self.t.size else 0.0,
+            "samples": int(self.t.size),
+            "wall_time_s": self.wall_time,
+            "diverged": self.diverged,
+            "cavitation_samples": self.cavitation_samples,
+            "u_total_variation_per_s": (np.sum(np.abs(np.diff(self.u, axis=0)), axis=0)
+                                         / max(self.t[-1] - self.t[0], 1e-12)).tolist() if self.t.size > 1 else [0.0] * 3,
+        }
+        if self.theta_names:
+            out["theta_final"] = dict(zip(self.theta_names, self.theta_hat[-1].tolist()))
+        return out
+
+    def arrays(self) -> dict:
+        return dict(t=self.t, q=self.q, q_des=self.q_des, qd=self.qd, qd_des=self.qd_des, u=self.u,
+                    P1=self.P1, P2=self.P2, q_meas=self.q_meas, theta_hat=self.theta_hat,
+                    theta_names=np.array(self.theta_names, dtype=str))
+
+    def save(self, out_dir) -> tuple[Path, Path]:
+        """Write ``<case>-<controller>.npz`` and ``.json`` into out_dir."""
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        stem = f"{self.case}-{self.controller}"
+        npz, js = out_dir / f"{stem}.npz", out_dir / f"{stem}.json"
+        np.savez_compressed(npz, **self.arrays())
+        js.write_text(json.dumps(self.metrics(), indent=2))
+        return npz, js
+
+
+def nominal_model(params: ArmParams | None = None):
+    """The controllers' model: same MJCF and parameter file, payload left unknown."""
+    from controllers.base import NominalModel
+
+    params = default_params() if params is None else params
+    return NominalModel(ArmDynamics(build_model(params, payload=0.0), params), params)
+
+
+def simulate(arm: HydraulicArm, controller, reference: ReferenceMotion, duration: float | None = None,
+             control_dt: float = CONTROL_DT, noise=None, seed: int = 0, case_name: str = "custom",
+             disturbance=(0.0, 0.0, 0.0)) -> RunResult:
+    """Run ``controller`` on ``arm`` along ``reference`` (the arm is reset to the start pose)."""
+    duration = reference.duration if duration is None else float(duration)
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be > 0 s; got {duration}")
+    n_sub = control_dt / arm.timestep
+    if not (control_dt > 0 and abs(n_sub - round(n_sub)) < 1e-9 and round(n_sub) >= 1):
+        raise ValueError(f"control_dt ({control_dt} s) must be a positive multiple of the plant step "
+                         f"({arm.timestep} s)")
+    n_sub = int(round(n_sub))
+    from controllers.base import Measurement
+
+    arm.reset(q=reference.q_start)
+    arm.data.qfrc_applied[arm.ids.dof] = np.asarray(disturbance, dtype=float)
+    rng = np.random.default_rng(seed)
+    n = int(np.floor(duration / control_dt + 1e-9)) + 1
+    log = {k: np.full((n, 3), np.nan) for k in ("q", "q_des", "qd", "qd_des", "u", "P1", "P2", "q_meas")}
+    t_log = np.full(n, np.nan)
+    k_theta = len(controller.theta_names)
+    theta_log = np.full((n, k_theta), np.nan)
+    ref = np.empty((4, 3))
+    reference_args = reference.args()
+    d, ids = arm.data, arm.ids
+    pmin = arm.params.P_vapour
+    cav = 0
+    diverged = None
+    t_start = time.perf_counter()
+    k = 0
+    for k in range(n):
+        t = k * control_dt
+        q, qd = d.sensordata[ids.sensor_q].copy(), d.sensordata[ids.sensor_qd].copy()
+        P1, P2 = d.act[ids.actadr].copy(), d.act[ids.actadr + 1].copy()
+        if noise is not None:
+            meas = Measurement(q + noise.q * rng.standard_normal(3), qd + noise.qd * rng.standard_normal(3),
+                               P1 + noise.P * rng.standard_normal(3), P2 + noise.P * rng.standard_normal(3))
+        else:
+            meas = Measurement(q, qd, P1, P2)
+        if k == 0:
+            controller.reset(t, meas)
+        u = np.asarray(controller.update(t, meas), dtype=float)
+        if u.shape != (3,) or not np.all(np.isfinite(u)):
+            diverged = f"controller {controller.name} returned an invalid command {u!r} at t = {t:.4f} s"
+            break
+        u = np.clip(u, -arm.params.u_max, arm.params.u_max)
+        reference_eval(t, *reference_args, ref)
+        t_log[k] = t
+        log["q"][k], log["qd"][k], log["P1"][k], log["P2"][k] = q, qd, P1, P2
+        log["q_des"][k], log["qd_des"][k], log["u"][k], log["q_meas"][k] = ref[0], ref[1], u, meas.q
+        if k_theta:
+            theta_log[k] = controller.theta_hat
+        cav += int(np.any(P1 <= pmin + 1.0) or np.any(P2 <= pmin + 1.0))
+        if k == n - 1:
+            break
+        try:
+            arm.step(u, n_sub)
+        except SimulationDiverged as exc:
+            diverged = str(exc)
+            break
+    m = k + 1 if diverged is None or np.isfinite(t_log[k]) else k
+    wall = time.perf_counter() - t_start
+    return RunResult(case=case_name, controller=controller.name, t=t_log[:m], q=log["q"][:m],
+                     q_des=log["q_des"][:m], qd=log["qd"][:m], qd_des=log["qd_des"][:m], u=log["u"][:m],
+                     P1=log["P1"][:m], P2=log["P2"][:m], q_meas=log["q_meas"][:m], theta_hat=theta_log[:m],
+                     theta_names=tuple(controller.theta_names), payload=arm.payload, wall_time=wall,
+                     diverged=diverged, cavitation_samples=cav)
+
+
+def run_case(case: str | Case, controller: str, duration: float | None = None, control_dt: float = CONTROL_DT,
+             plant_dt: float = PLANT_DT, seed: int = 0, params: ArmParams | None = None,
+             reference: ReferenceMotion | None = None, controller_options: dict | None = None) -> RunResult:
+    """One run of the study: ``run_case("no_load", "observer")``."""
+    from controllers import make_controller
+
+    case = get_case(case) if isinstance(case, str) else case
+    params = default_params() if params is None else params
+    plant_params = params if case.friction else params.replace(coulomb_friction=(0, 0, 0), viscous_friction=(0, 0, 0))
+    reference = ReferenceMotion() if reference is None else reference
+    arm = HydraulicArm(payload=case.payload, params=plant_params, timestep=plant_dt)
+    ctrl = make_controller(controller, nominal_model(params), reference, control_dt, **(controller_options or {}))
+    res = simulate(arm, ctrl, reference, duration=duration, control_dt=control_dt, noise=case.noise,
+                   seed=seed, case_name=case.name, disturbance=case.disturbance)
+    res.theta_true = true_parameters(case, ctrl.theta_names)
+    return res
+
+
+def true_parameters(case: Case, theta_names) -> dict:
+    """The true values of the estimated parameters that have one (the payload)."""
+    return {name: case.payload for name in theta_names if name == "m_L"}

@@ -1,0 +1,137 @@
+"""The study's reference motion (ARM_SPEC section 4): point-to-point, out and back, jerk-continuous.
+
+All joints move together on one normalised time law sigma(t) in [0, 1]:
+q_d(t) = q_start + (q_goal - q_start) sigma(t). sigma has a cruise at speed V and acceleration
+ramps whose velocity is a quintic smoothstep, so q_d, qd_d, qdd_d and the jerk are continuous (the
+backstepping laws differentiate q_d three times). V and the ramp time are the largest that keep
+|qd_d| <= v_max and |qdd_d| <= a_max on every joint: the joint with the largest move reaches both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from numba import njit
+
+Q_START = (0.0, 0.0, -1.57)
+Q_GOAL = (0.6, 0.55, -1.0)
+# quintic smoothstep S(x) = 6x^5 - 15x^4 + 10x^3 has max S' = 15/8
+_SMOOTHSTEP_PEAK_SLOPE = 1.875
+
+
+@njit(cache=True)
+def _ramp(x, V, Ta):
+    """sigma and its first three derivatives during an acceleration ramp, x = tau / Ta in [0, 1]."""
+    x2 = x * x
+    s0 = V * Ta * (x2 * x2 * x2 - 3.0 * x2 * x2 * x + 2.5 * x2 * x2)
+    s1 = V * (6.0 * x2 * x2 * x - 15.0 * x2 * x2 + 10.0 * x2 * x)
+    s2 = V / Ta * 30.0 * x2 * (1.0 - x) * (1.0 - x)
+    s3 = V / (Ta * Ta) * 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x)
+    return s0, s1, s2, s3
+
+
+@njit(cache=True)
+def move_profile(tau, V, Ta, T):
+    """Normalised rest-to-rest move of duration T: (sigma, sigma', sigma'', sigma''')."""
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if tau >= T:
+        return 1.0, 0.0, 0.0, 0.0
+    if tau < Ta:
+        return _ramp(tau / Ta, V, Ta)
+    if tau > T - Ta:
+        s0, s1, s2, s3 = _ramp((T - tau) / Ta, V, Ta)
+        return 1.0 - s0, s1, -s2, s3
+    return V * (0.5 * Ta + (tau - Ta)), V, 0.0, 0.0
+
+
+@njit(cache=True)
+def reference_eval(t, q0, dq, V, Ta, T, t_rest, t_dwell, t_end_rest, cycles, out):
+    """q_d and its three derivatives at time t into out (4, n)."""
+    period = t_rest + T + t_dwell + T
+    k = 0
+    tau = t
+    # cycles of (rest, out, dwell, back); the final rest is open-ended
+    if cycles > 1 and t > 0.0:
+        k = int(t // period)
+        if k > cycles - 1:
+            k = cycles - 1
+        tau = t - k * period
+    tau -= t_rest
+    if tau < T + t_dwell * 0.5:
+        s0, s1, s2, s3 = move_profile(tau, V, Ta, T)
+    else:
+        r0, r1, r2, r3 = move_profile(tau - T - t_dwell, V, Ta, T)
+        s0, s1, s2, s3 = 1.0 - r0, -r1, -r2, -r3
+    for i in range(q0.shape[0]):
+        out[0, i] = q0[i] + dq[i] * s0
+        out[1, i] = dq[i] * s1
+        out[2, i] = dq[i] * s2
+        out[3, i] = dq[i] * s3
+
+
+@dataclasses.dataclass(frozen=True)
+class ReferenceMotion:
+    """Out-and-back point-to-point motion; ``evaluate(t)`` gives (q_d, qd_d, qdd_d, qddd_d)."""
+
+    q_start: tuple = Q_START
+    q_goal: tuple = Q_GOAL
+    v_max: float = 0.6
+    a_max: float = 6.0
+    t_rest: float = 0.5
+    t_dwell: float = 1.0
+    t_end_rest: float = 1.0
+    cycles: int = 1
+
+    def __post_init__(self):
+        for name in ("v_max", "a_max"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ReferenceMotion.{name} must be > 0; got {getattr(self, name)}")
+        for name in ("t_rest", "t_dwell", "t_end_rest"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"ReferenceMotion.{name} must be >= 0 s; got {getattr(self, name)}")
+        if int(self.cycles) != self.cycles or self.cycles < 1:
+            raise ValueError(f"ReferenceMotion.cycles must be a positive integer; got {self.cycles}")
+        if np.max(np.abs(self.displacement)) == 0:
+            raise ValueError("ReferenceMotion: q_goal equals q_start")
+
+    @property
+    def displacement(self) -> np.ndarray:
+        return np.asarray(self.q_goal, float) - np.asarray(self.q_start, float)
+
+    @property
+    def ramp_time(self) -> float:
+        return _SMOOTHSTEP_PEAK_SLOPE * self.v_max / self.a_max
+
+    @property
+    def speed(self) -> float:
+        """Cruise speed of sigma [1/s]."""
+        return self.v_max / np.max(np.abs(self.displacement))
+
+    @property
+    def move_time(self) -> float:
+        return 1.0 / self.speed + self.ramp_time
+
+    @property
+    def duration(self) -> float:
+        one = self.t_rest + 2 * self.move_time + self.t_dwell
+        return self.cycles * one + self.t_end_rest
+
+    def args(self):
+        """Arguments of :func:`reference_eval` after t (for jitted controllers)."""
+        if self.move_time < 2 * self.ramp_time:
+            raise ValueError("ReferenceMotion: move too short for its acceleration ramps")
+        return (np.asarray(self.q_start, float), self.displacement, self.speed, self.ramp_time,
+                self.move_time, self.t_rest, self.t_dwell, self.t_end_rest, int(self.cycles))
+
+    def evaluate(self, t):
+        """(4, 3) for scalar t, (4, N, 3) for an array of N times."""
+        a = self.args()
+        t_arr = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.empty((4, t_arr.size, 3))
+        tmp = np.empty((4, 3))
+        for k, tk in enumerate(t_arr):
+            reference_eval(tk, *a, tmp)
+            out[:, k] = tmp
+        return out[:, 0] if np.ndim(t) == 0 else out

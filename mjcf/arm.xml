@@ -1,0 +1,115 @@
+<!--
+  hydroarc reference arm: swing turret, boom and stick, each driven by a single-rod hydraulic
+  cylinder through a triangle pin linkage (ARM_SPEC.md sections 1-2; Bu & Yao, Fig. 1).
+
+  Rigid-body numbers only. The hydraulic numbers (areas, dead volumes, flow gains, Ps, bulk
+  modulus, friction) live in hydroarc_mj/arm_params.toml and are written into the actuators'
+  dynprm/biasprm when hydroarc_mj.model.build_model() compiles this file; the values given here
+  for those fields are placeholders that build_model() always overwrites.
+
+  Frames: z up. Swing: vertical axis through the origin. Boom and stick hinges have axis -y so that a
+  positive angle raises the link. Stick q3 = -pi/2 hangs straight down from a level boom.
+-->
+<mujoco model="hydroarc_arm">
+  <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
+
+  <option timestep="0.00025" integrator="Euler" gravity="0 0 -9.81">
+    <!-- No contacts are modelled: the arm has no self-collision and the floor is visual.
+         autoreset off: a diverging run must stop with its state, not restart silently. -->
+    <flag contact="disable" autoreset="disable"/>
+  </option>
+
+  <default>
+    <default class="link">
+      <geom type="capsule" contype="0" conaffinity="0" group="1" rgba="0.95 0.65 0.1 1"/>
+    </default>
+    <default class="pin">
+      <site type="sphere" size="0.018" group="2" rgba="0.2 0.2 0.2 1"/>
+    </default>
+    <default class="cylinder">
+      <!-- frictionloss: Coulomb seal friction [N]; damping: viscous friction [N s/m] along the rod.
+           Small defaults (ARM_SPEC section 3, "small, documented defaults"): 50 N is about 1% of the
+           peak boom force, 300 N s/m gives 60 N at the peak rod speed of 0.2 m/s. -->
+      <tendon limited="true" width="0.02" rgba="0.3 0.3 0.8 1" frictionloss="50" damping="300"/>
+      <!-- Valve command u in volts, saturated at +-10 V (ctrlrange). Activation holds (P1, P2) in Pa.
+           gainprm 0 and a user bias: the whole cylinder force A1 P1 - A2 P2 is the bias. -->
+      <general dyntype="user" actdim="2" gaintype="fixed" gainprm="0" biastype="user"
+               ctrlrange="-10 10" actlimited="true" actrange="-1e5 1e9"/>
+    </default>
+  </default>
+
+  <worldbody>
+    <site name="swing_base_pin" class="pin" pos="0 -0.5 0.1"/>
+    <body name="turret" pos="0 0 0">
+      <joint name="swing" type="hinge" axis="0 0 1" range="-0.785 0.785"/>
+      <inertial pos="0 0 0.18" mass="22.98" diaginertia="0.6 0.6 0.46"/>
+      <geom name="turret" class="link" type="cylinder" size="0.16 0.18" pos="0 0 0.18"/>
+      <site name="swing_rod_pin" class="pin" pos="0.22 0 0.1"/>
+      <site name="boom_base_pin" class="pin" pos="0.0906 0 0.0303"/>
+      <body name="boom" pos="0 0 0.3683">
+        <joint name="boom" type="hinge" axis="0 -1 0" range="-0.35 0.70"/>
+        <!-- uniform slender link: COM at l2/2, I = m2 l2^2 / 12 = 2.0394 kg m^2 about the COM;
+             the axial moment 1e-3 kg m^2 only keeps the inertia positive definite. -->
+        <inertial pos="0.4953 0 0" mass="24.94" diaginertia="1e-3 2.0394 2.0394"/>
+        <geom name="boom" class="link" size="0.045" fromto="0 0 0 0.9906 0 0"/>
+        <site name="boom_rod_pin" class="pin" pos="0.55 0 0"/>
+        <site name="stick_base_pin" class="pin" pos="0.4594 0 0.1424"/>
+        <body name="stick" pos="0.9906 0 0">
+          <joint name="stick" type="hinge" axis="0 -1 0" range="-2.27 -0.87"/>
+          <!-- COM at 0.40 m, I = m3 l3^2 / 12 = 1.0498 kg m^2 about the COM. -->
+          <inertial pos="0.40 0 0" mass="19.68" diaginertia="1e-3 1.0498 1.0498"/>
+          <geom name="stick" class="link" size="0.035" fromto="0 0 0 0.8001 0 0"/>
+          <site name="stick_rod_pin" class="pin" pos="-0.1932 0 0.0518"/>
+          <!-- Payload: a point mass at the stick tip; its mass is set at run time
+               (HydraulicArm(payload=...)), zero in the file. -->
+          <body name="payload" pos="0.8001 0 0">
+            <inertial pos="0 0 0" mass="0" diaginertia="0 0 0"/>
+            <geom name="payload" type="sphere" size="0.06" contype="0" conaffinity="0" group="1"
+                  rgba="0.6 0.6 0.6 1"/>
+            <site name="tip" pos="0 0 0" size="0.01"/>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+
+  <!-- Each cylinder is a two-force member between its pins: a spatial tendon whose length is the
+       pin distance L(q). Tendon range = cylinder stroke ends (end stops): 10 mm beyond the length
+       reached at each end of the joint range (ARM_SPEC: L_retracted = L_min - 10 mm). -->
+  <tendon>
+    <spatial name="swing_cyl" class="cylinder" range="0.3680 0.6840">
+      <site site="swing_base_pin"/>
+      <site site="swing_rod_pin"/>
+    </spatial>
+    <spatial name="boom_cyl" class="cylinder" range="0.4417 0.7770">
+      <site site="boom_base_pin"/>
+      <site site="boom_rod_pin"/>
+    </spatial>
+    <spatial name="stick_cyl" class="cylinder" range="0.4379 0.7059">
+      <site site="stick_base_pin"/>
+      <site site="stick_rod_pin"/>
+    </spatial>
+  </tendon>
+
+  <actuator>
+    <general name="swing_cyl" class="cylinder" tendon="swing_cyl"/>
+    <general name="boom_cyl" class="cylinder" tendon="boom_cyl"/>
+    <general name="stick_cyl" class="cylinder" tendon="stick_cyl"/>
+  </actuator>
+
+  <sensor>
+    <jointpos name="q_swing" joint="swing"/>
+    <jointpos name="q_boom" joint="boom"/>
+    <jointpos name="q_stick" joint="stick"/>
+    <jointvel name="qd_swing" joint="swing"/>
+    <jointvel name="qd_boom" joint="boom"/>
+    <jointvel name="qd_stick" joint="stick"/>
+    <tendonpos name="L_swing" tendon="swing_cyl"/>
+    <tendonpos name="L_boom" tendon="boom_cyl"/>
+    <tendonpos name="L_stick" tendon="stick_cyl"/>
+    <tendonvel name="Ld_swing" tendon="swing_cyl"/>
+    <tendonvel name="Ld_boom" tendon="boom_cyl"/>
+    <tendonvel name="Ld_stick" tendon="stick_cyl"/>
+    <framepos name="tip_pos" objtype="site" objname="tip"/>
+  </sensor>
+</mujoco>
