@@ -1,1 +1,297 @@
-"""(being written)"""
+"""Independent (decentralised) ARC: the paper's baseline.
+
+Yao, Bu, Reedy & Chiu (IEEE/ASME T-Mech 5(1), 2000) single-rod actuator ARC applied to each joint
+alone, coupling ignored. Joint i is designed as a one-DOF load
+
+    J_i qdd_i = x'_i(q_i) P_Li - d_i,      P_L = A1 P1 - A2 P2,   x' = dx/dq,
+
+with an unknown constant inertia J_i and lumped disturbance d_i (gravity, coupling torques and
+friction all lumped into d_i), theta_i = [J_i, d_i] adapted by projection.
+
+Derivation (scalar, per joint; everything in this module follows it):
+
+Step 1.  z1 = q - q_d, z2 = qd - qd_r, qd_r = qd_d - k1 z1, qdd_r = qdd_d - k1 (qd - qd_d).
+    P_Ld = (1/x') (J^ qdd_r + d^ - (k2 + ks2) z2)
+    J dz2/dt = x' P_L - d - J qdd_r = -(k2 + ks2) z2 + x' z3 - phi2^T theta~ + Delta,
+    theta~ = theta^ - theta, phi2 = [-qdd_r, -1], Delta = what the 1-DOF model leaves out.
+    With V2 = J z2^2 / 2 and V_theta = theta~^T Gamma^-1 theta~ / 2, the update
+    dtheta^/dt = Proj(Gamma tau), tau = phi2 z2, cancels the theta~ term (the -1 in phi2 is because
+    d enters the model with a minus sign: z2 > 0 means the load is lighter than assumed, d^ falls).
+    Robust part -(ks2/x') z2 of P_Ld: condition ii  z2 x' P_Lds = -ks2 z2^2 <= 0; condition i
+    z2 (x' P_Lds - phi2^T theta~ + Delta) <= -ks2 z2^2 + h2 |z2| <= h2^2 / (4 ks2) = eps2 with
+    h2 = |qdd_r| (J_max - J_min) + (d_max - d_min) + delta_d  (delta_d bounds |Delta|).
+    The h2 used here: |qdd_r| <= 10 rad/s^2, delta_d = 200 N m, with the default bounds
+    (:func:`parameter_bounds`) h2 = 2.9e3 (swing), 1.0e4 (boom), 3.9e3 (stick) N m, so the
+    guaranteed eps2 = h2^2/(4 ks2) is loose (4e4, 5e5, 1e5 N m rad/s); as in the paper the real
+    performance comes from the adaptation and the linear gains.
+
+Step 2.  z3 = P_L - P_Ld,  dP_L/dt = beta_e (Q_L - (A1^2/V1 + A2^2/V2) xd),
+    Q_L = (A1/V1 kq1 g3 + A2/V2 kq2 g4) u (the inversion is eq. 23, ``valve_command``).
+    dP_Ld/dt = dP_Ldc + dP_Ldu,
+    dP_Ldc = dP_Ld/dq qd + dP_Ld/dqd qdd^ + dP_Ld/dt + dP_Ld/dtheta^ dtheta^/dt,
+    qdd^ = (x' P_L - d^)/J^ is the 1-DOF model's acceleration estimate (the ignored coupling makes
+    it wrong: this is where the independent ARC loses against the coordinated ones), and
+    dP_Ldu = dP_Ld/dqd (qdd - qdd^) is left to the robust term.
+    Q_Ld = (A1^2/V1 + A2^2/V2) xd + (1/beta_e) (dP_Ldc - x' z2 - (k3 + ks3) z3)
+    With V3 = V2 + z3^2/2:  dV3/dt <= -k2 z2^2 - k3 z3^2 + eps2 + z3 (-ks3 z3 - dP_Ldu),
+    so the robust part -(ks3/beta_e) z3 satisfies condition i with eps3 = h3^2/(4 ks3),
+    h3 = |dP_Ld/dqd| |qdd - qdd^|max + |beta_e~/beta_e| |Q_L - ...|; with |dP_Ld/dqd| =
+    (k1 J^ + k2 + ks2)/|x'| ~ 3e4 N s/rad and a coupling acceleration error of ~2 rad/s^2, h3 ~ 6e4 N/s.
+    tau = phi2 z2 only (the brief's choice): the theta~ that dP_Ldu carries through qdd - qdd^ is
+    also left to the robust term instead of adding phi3 z3 to tau.
+
+All partial derivatives of P_Ld are in closed form (:func:`desired_load_force`); the cylinder
+geometry x(q) = sqrt(c0 + c1 cos q + c2 sin q) - L0 is exact for a pin linkage about a hinge and
+is fitted once from the nominal model (:class:`CylinderGeometry`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from hydroarc_mj.params import JOINT_NAMES
+from hydroarc_mj.trajectory import reference_eval
+
+from . import register
+from .base import Controller, Measurement, NominalModel
+from .common import HydraulicNominal, compressibility_flow, integrate_projected, valve_command
+
+THETA_NAMES = ("J_swing", "J_boom", "J_stick", "d_swing", "d_boom", "d_stick")
+# Default gains: k1 and the totals k2 + ks2, k3 + ks3 are the paper's observer-based ARC set
+# (k1 = 200, K2 = K3 = diag[310, 250, 240]), split into a linear and a robust part. Tried on the
+# no_load and load cases: k1 = 160 with smaller stick gains (the overparametrising set scaled by
+# the stick's small inertia) doubled the loaded stick error; k3 = 400 raised the peak command to
+# 8 V for no gain. The adaptation rates matter most: the lumped d_i has to follow gravity and
+# coupling as the pose changes (it acts as the integral action of this law); 10x slower rates
+# tripled the errors, 2x faster ones halved the loaded errors but drove the swing valve to +-10 V
+# in the noise case, so the middle value is kept.
+DEFAULT_K1 = 200.0
+DEFAULT_K2 = (260.0, 200.0, 200.0)       # [N m s/rad]
+DEFAULT_KS2 = (50.0, 50.0, 40.0)         # robust part of the z2 feedback [N m s/rad]
+DEFAULT_K3 = (260.0, 200.0, 200.0)       # [1/s]
+DEFAULT_KS3 = (50.0, 50.0, 40.0)         # robust part of the z3 feedback [1/s]
+DEFAULT_GAMMA = (500.0, 500.0, 50.0, 5e4, 5e4, 1e4)  # J: [kg m^2 s^2/rad^2 / (N m s)], d: [N m/rad]
+
+
+class CylinderGeometry:
+    """x(q) per cylinder in closed form: L(q)^2 = c0 + c1 cos q + c2 sin q, x = L - L0.
+
+    Exact for a two-force member between a pin fixed to the parent body and one fixed to the
+    child body of the hinge (a point rotated about a fixed axis keeps a squared distance to a
+    fixed point that is affine in cos q, sin q). The coefficients are fitted once from the nominal
+    model's own cylinder_x; a residual above 1e-9 m^2 means the linkage is not of that form.
+    """
+
+    def __init__(self, dynamics, joint_range):
+        L0 = np.asarray(dynamics.chain.L0, float)
+        lo, hi = np.asarray(joint_range, float).T
+        n = L0.shape[0]
+        c = np.zeros((3, n))
+        qs = np.linspace(lo, hi, 7)                       # (7, n)
+        L2 = np.array([(dynamics.cylinder_x(q) + L0) ** 2 for q in qs])
+        for i in range(n):
+            A = np.stack([np.ones(7), np.cos(qs[:, i]), np.sin(qs[:, i])], axis=1)
+            coef, *_ = np.linalg.lstsq(A, L2[:, i], rcond=None)
+            res = np.max(np.abs(A @ coef - L2[:, i]))
+            if res > 1e-9:
+                raise ValueError(f"cylinder {JOINT_NAMES[i]}: L(q)^2 is not affine in (cos q, sin q) "
+                                 f"(residual {res:.3g} m^2); the pin-linkage closed form does not apply")
+            c[:, i] = coef
+        self.c0, self.c1, self.c2 = c
+        self.L0 = L0
+
+    def args(self):
+        return self.c0, self.c1, self.c2, self.L0
+
+    def evaluate(self, q):
+        """(x, x', x'') at joint angles q."""
+        return cylinder_kinematics(np.asarray(q, float), *self.args())
+
+
+@njit(cache=True)
+def cylinder_kinematics(q, c0, c1, c2, L0):
+    """x [m], x' = dx/dq [m/rad], x'' [m/rad^2] from L^2 = c0 + c1 cos q + c2 sin q."""
+    n = q.shape[0]
+    x = np.empty(n)
+    xp = np.empty(n)
+    xpp = np.empty(n)
+    for i in range(n):
+        cq, sq = np.cos(q[i]), np.sin(q[i])
+        S = c0[i] + c1[i] * cq + c2[i] * sq
+        S1 = -c1[i] * sq + c2[i] * cq
+        S2 = -c1[i] * cq - c2[i] * sq
+        L = np.sqrt(S)
+        x[i] = L - L0[i]
+        xp[i] = 0.5 * S1 / L
+        xpp[i] = 0.5 * S2 / L - 0.25 * S1 * S1 / (L * S)
+    return x, xp, xpp
+
+
+@njit(cache=True)
+def desired_load_force(q, qd, q_d, qd_d, qdd_d, qddd_d, J, d, xp, xpp, k1, k2):
+    """P_Ld of Step 1 for one joint and its partials, in closed form.
+
+    k2 is the whole z2 feedback gain (linear + robust part). Returns
+    (P_Ld, dP/dq, dP/dqd, dP/dt, dP/dJ, dP/dd); dP/dt is the partial through q_d(t) and its
+    derivatives at fixed (q, qd, theta).
+    """
+    z1 = q - q_d
+    z2 = qd - qd_d + k1 * z1
+    qdd_r = qdd_d - k1 * (qd - qd_d)
+    a = 1.0 / xp
+    da = -xpp * a * a
+    N = J * qdd_r + d - k2 * z2
+    P = a * N
+    dP_dq = da * N - a * k2 * k1
+    dP_dqd = -a * (J * k1 + k2)
+    dP_dt = a * (J * (qddd_d + k1 * qdd_d) + k2 * (qdd_d + k1 * qd_d))
+    return P, dP_dq, dP_dqd, dP_dt, a * qdd_r, a
+
+
+@njit(cache=True)
+def independent_arc_step(q, qd, P1, P2, ref, theta, k1, k2, k3, gamma, lo, hi, comp_scale,
+                         c0, c1, c2, L0, A1, A2, Vh1, Vh2, kq1, kq2, beta_e, Ps, Pr, dp_lam, u_max, dt):
+    """One sample of the independent ARC: (u [V], theta^ after this sample, z2, z3).
+
+    theta = [J (n), d (n)]; k2, k3 are the whole feedback gains (linear + robust). comp_scale = 0
+    drops the model compensation J^ qdd_r + d^ (a test of what it contributes).
+    """
+    n = q.shape[0]
+    x, xp, xpp = cylinder_kinematics(q, c0, c1, c2, L0)
+    xd = xp * qd
+    PL = A1 * P1 - A2 * P2
+    rate = np.zeros(2 * n)
+    P_Ld = np.empty(n)
+    z2 = np.empty(n)
+    for i in range(n):
+        qdd_r = ref[2, i] - k1 * (qd[i] - ref[1, i])
+        z2[i] = qd[i] - ref[1, i] + k1 * (q[i] - ref[0, i])
+        # tau = phi2 z2, phi2 = [-qdd_r, -1] (module docstring)
+        rate[i] = -gamma[i] * qdd_r * z2[i]
+        rate[n + i] = -gamma[n + i] * z2[i]
+    # the projected rate is what theta^ really does this sample, so it is what dP_Ld/dt uses
+    th_new = integrate_projected(theta, rate, lo, hi, dt)
+    th_rate = (th_new - theta) / dt
+    dPc = np.empty(n)
+    for i in range(n):
+        J = theta[i] * comp_scale
+        d = theta[n + i] * comp_scale
+        P, dq_, dqd_, dt_, dJ, dd = desired_load_force(q[i], qd[i], ref[0, i], ref[1, i], ref[2, i],
+                                                       ref[3, i], J, d, xp[i], xpp[i], k1, k2[i])
+        P_Ld[i] = P
+        # 1-DOF model acceleration estimate, with the (uncompensated) estimates themselves
+        qdd_hat = (xp[i] * PL[i] - theta[n + i]) / theta[i]
+        dPc[i] = (dq_ * qd[i] + dqd_ * qdd_hat + dt_
+                  + comp_scale * (dJ * th_rate[i] + dd * th_rate[n + i]))
+    z3 = PL - P_Ld
+    QLd = compressibility_flow(x, xd, A1, A2, Vh1, Vh2) + (dPc - xp * z2 - k3 * z3) / beta_e
+    u = valve_command(QLd, P1, P2, x, A1, A2, Vh1, Vh2, kq1, kq2, beta_e, Ps, Pr, dp_lam, u_max)
+    return u, th_new, z2, z3
+
+
+def _triplet(name, value, positive=True):
+    arr = np.asarray(value, float)
+    if arr.shape == ():
+        arr = np.full(3, float(arr))
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or (positive and np.any(arr <= 0)) or np.any(arr < 0):
+        lim = "> 0" if positive else ">= 0"
+        raise ValueError(f"{name} must be one number or 3 finite numbers {lim} (swing, boom, stick); got {value!r}")
+    return arr
+
+
+def parameter_bounds(dynamics, joint_range, q_start, payload_max=60.0):
+    """Adaptation bounds (k=6, 2) and the initial estimate (6,).
+
+    J_i in [0.2 M_ii(q_start, 0), max(5 M_ii(q_start, 0), 1.2 max_q M_ii(q, payload_max))]: the brief's
+    [0.2x, 5x] would exclude the stick's true 23.4 kg m^2 with a 30 kg payload (5x is 21), so the
+    upper bound also covers the heaviest payload anywhere in the range.
+    d_i in +-max(3 max_q |G_i(q, payload_max)|, 200 N m): the swing axis is vertical (G_1 = 0), so
+    200 N m (ARM_SPEC's T_n bound) keeps room for its coupling and friction torques.
+    The max over q is over a 9^3 grid of the joint range (the extremes are interior for the stick).
+    """
+    lo, hi = np.asarray(joint_range, float).T
+    q0 = np.asarray(q_start, float)
+    M0 = np.diag(dynamics.mass_matrix(q0, 0.0))
+    grid = np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], 9) for i in range(3)], indexing="ij"), -1).reshape(-1, 3)
+    Mmax = np.zeros(3)
+    Gmax = np.zeros(3)
+    for q in grid:
+        Mmax = np.maximum(Mmax, np.diag(dynamics.mass_matrix(q, payload_max)))
+        Gmax = np.maximum(Gmax, np.abs(dynamics.gravity(q, payload_max)))
+    J_lo, J_hi = 0.2 * M0, np.maximum(5.0 * M0, 1.2 * Mmax)
+    d_hi = np.maximum(3.0 * Gmax, 200.0)
+    bounds = np.stack([np.r_[J_lo, -d_hi], np.r_[J_hi, d_hi]], axis=1)
+    theta0 = np.r_[M0, dynamics.gravity(q0, 0.0)]
+    return bounds, theta0
+
+
+class IndependentARC(Controller):
+    """Per-joint single-rod ARC (Yao et al. 2000), coupling lumped into d_i (module docstring).
+
+    Options: k1 [1/s]; k2, ks2 [N m s/rad] (linear and robust z2 gains); k3, ks3 [1/s]; gamma (6,)
+    adaptation rates for [J (3), d (3)] (0 turns adaptation off); model_compensation (False drops
+    J^ qdd_r + d^ from P_Ld).
+    """
+
+    name = "independent"
+    theta_names = THETA_NAMES
+
+    def __init__(self, nominal: NominalModel, reference, dt: float, k1=DEFAULT_K1, k2=DEFAULT_K2,
+                 ks2=DEFAULT_KS2, k3=DEFAULT_K3, ks3=DEFAULT_KS3, gamma=DEFAULT_GAMMA,
+                 model_compensation: bool = True, joint_range=None):
+        super().__init__(nominal, reference, dt)
+        if not (np.isfinite(k1) and k1 > 0):
+            raise ValueError(f"k1 must be > 0 [1/s]; got {k1}")
+        self.k1 = float(k1)
+        self.k2 = _triplet("k2", k2) + _triplet("ks2", ks2, positive=False)
+        self.k3 = _triplet("k3", k3) + _triplet("ks3", ks3, positive=False)
+        g = np.asarray(gamma, float)
+        if g.shape != (6,) or not np.all(np.isfinite(g)) or np.any(g < 0):
+            raise ValueError(f"gamma must be 6 finite rates >= 0 (J_swing..d_stick); got {gamma!r}")
+        self.gamma = g
+        self.comp_scale = 1.0 if model_compensation else 0.0
+        if joint_range is None:
+            joint_range = _joint_range(nominal)
+        self.hyd = HydraulicNominal(nominal.params)
+        self.geometry = CylinderGeometry(nominal.dynamics, joint_range)
+        self._bounds, self._theta0 = parameter_bounds(nominal.dynamics, joint_range, reference.q_start)
+        self._lo = np.ascontiguousarray(self._bounds[:, 0])
+        self._hi = np.ascontiguousarray(self._bounds[:, 1])
+        self._ref_args = reference.args()
+        self._ref = np.empty((4, 3))
+        self._theta = self._theta0.copy()
+        self.z2 = np.zeros(3)
+        self.z3 = np.zeros(3)
+
+    def reset(self, t: float, meas: Measurement) -> None:
+        self._theta = self._theta0.copy()
+
+    def update(self, t: float, meas: Measurement) -> np.ndarray:
+        reference_eval(t, *self._ref_args, self._ref)
+        u, self._theta, self.z2, self.z3 = independent_arc_step(
+            np.asarray(meas.q, float), np.asarray(meas.qd, float), np.asarray(meas.P1, float),
+            np.asarray(meas.P2, float), self._ref, self._theta, self.k1, self.k2, self.k3, self.gamma,
+            self._lo, self._hi, self.comp_scale, *self.geometry.args(), *self.hyd.args(), self.dt)
+        return u
+
+    @property
+    def theta_hat(self) -> np.ndarray:
+        return self._theta.copy()
+
+    @property
+    def theta_bounds(self) -> np.ndarray:
+        return self._bounds.copy()
+
+
+def _joint_range(nominal: NominalModel) -> np.ndarray:
+    """Joint ranges of the nominal model's MJCF (the same file the plant is built from)."""
+    from hydroarc_mj.model import ModelIds, build_model
+
+    m = build_model(nominal.params, payload=0.0)
+    return m.jnt_range[ModelIds(m).joints].copy()
+
+
+@register("independent")
+def make(nominal: NominalModel, reference, dt: float, **options) -> IndependentARC:
+    return IndependentARC(nominal, reference, dt, **options)

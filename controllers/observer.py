@@ -1,1 +1,160 @@
-"""(being written)"""
+"""Observer-based coordinated ARC (Bu & Yao 2000; paper eqs. 11-24).
+
+Step 1 (eqs. 11-13) makes z2 small with the virtual control P_Ld; the observer (eqs. 14-18) gives
+velocity and acceleration estimates ydot_r, yddot_r so that the derivative of the estimated virtual
+control P^_Ld = P_Ld(q, ydot_r, theta^, t) is fully calculable without joint acceleration; step 2
+(eqs. 19-23) makes z3^ = P_L - P^_Ld small and backs out the valve command.
+
+Choices and departures from the printed equations (each derived from the Lyapunov argument):
+* theta = [m_L, T_n1, T_n2, T_n3] (the 4 printed gains of Gamma). The bulk modulus (theta_3 of
+  eqs. 19-22) is not adapted: it is taken as known at its nominal value, and its uncertainty is left
+  to the robust gain of step 2 (ARM_SPEC section 5 allows either).
+* eq. (15) is written with the observer's own estimate theta-bar_2 (not theta-hat_2): that is what
+  the observer error Lyapunov function V_o = 1/2 e_o2' M e_o2 + 1/2 theta~_o' Gamma_o^-1 theta~_o needs.
+  With theta~_o = theta-bar - theta its derivative holds e_o2' (theta~_o1 w - theta~_o2), w = C_L ydot_r +
+  G_L + M_L yddot_r, so the observer adaptation is d/dt theta-bar = Proj(Gamma_o [-w' e_o2, e_o2]): the
+  printed phi_o = [w, -I] with the opposite sign convention for theta~.
+* K_o2s = 0 and T_os = k_os e_o2 (a smooth robust term acting like K_o2, condition ii holds trivially).
+* step 2, eq. (21): beta_e Q_Lda = beta_e (A1^2/V1 + A2^2/V2) dx/dq qd + dP^_Ld/dt - dx/dq z2,
+  Q_Lds = -(K3 + k_s3) z3^ / beta_e; with theta_3 known the regressor phi^_3 of eq. (22) vanishes and
+  the adaptation (24) reduces to Proj(Gamma tau_2).
+* smooth robust term of step 1: P_Lds = -(dx/dq)^-1 K_s2 z2 with constant K_s2 (conditions i and ii of
+  eq. 13 hold with eps_2 = h_2^2 / (4 K_s2) where h_2 >= |phi_2| (theta_max - theta_min) + delta_T over the
+  motion; constant bounds keep the exact partial derivatives of P_Ld simple).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from hydroarc_mj.dynamics import coriolis_terms, cylinder_geometry, gravity_terms, mass_matrix_terms
+from hydroarc_mj.trajectory import reference_eval
+
+from . import register
+from .arc_core import step1_regressor, virtual_control_rate
+from .base import Controller, Measurement
+from .common import HydraulicNominal, compressibility_flow, integrate_projected, valve_command
+
+THETA_NAMES = ("m_L", "T_swing", "T_boom", "T_stick")
+THETA_MIN = np.array([0.0, -200.0, -200.0, -200.0])   # ARM_SPEC section 4
+THETA_MAX = np.array([60.0, 200.0, 200.0, 200.0])
+
+# Paper, Section 4 (observer-based ARC)
+PAPER_GAINS = dict(k1=200.0, K2=(310.0, 250.0, 240.0), K3=(310.0, 250.0, 240.0), ko1=500.0,
+                   Ko2=(500.0, 1000.0, 1000.0), Gamma=(1.0, 100.0, 120.0, 140.0),
+                   Gamma_o=(100.0, 200.0, 300.0, 400.0))
+# Robust gains added here (the paper prints none). Step 1: K_s2 z2 with K_s2 = h_2^2 / (4 eps_2); for
+# h_2 = 400 N m (the T_n bound range, which also covers the cylinder friction torque, < 60 N m) this
+# K_s2 = (1500, 1500, 800) N m s gives eps_2 = (27, 27, 50) N m rad/s. Observer: T_os = k_os e_o2 with
+# k_os = (5000, 5000, 2500) N m s: e_o2 = (friction torque)/(K_o2 + k_os) ~ 2e-3 rad/s instead of 2e-2
+# with the paper's K_o2 alone (the observer's ydot_r enters P^_Ld through dP_Ld/dqd ~ 3e4 N s/rad).
+ROBUST_GAINS = dict(Ks2=(1500.0, 1500.0, 800.0), ks3=(0.0, 0.0, 0.0), kos=(5000.0, 5000.0, 2500.0))
+
+
+@njit(cache=True)
+def observer_accel(chain, q, qd, ydr, P_L, theta_bar, Ko, dt):
+    """yddot_r of eq. (18), the observer regressor w = C_L ydot_r + G_L + M_L yddot_r, and e_o2.
+
+    The gain term (K_o2 + K_o2s) e_o2 is taken at the end of the controller period (semi-implicit
+    Euler): yddot_r = (M_bar + dt K)^-1 [dx/dq P_L + K (qd - ydot_r) + theta_bar_2 - C_bar ydot_r - G_bar],
+    so that the high observer gains that the friction needs stay stable at 1 kHz.
+    """
+    Mc, ML = mass_matrix_terms(chain, q)
+    Cc, CL = coriolis_terms(chain, q, qd)
+    Gc, GL = gravity_terms(chain, q)
+    x, dx = cylinder_geometry(chain, q)
+    m = theta_bar[0]
+    eo2 = qd - ydr
+    rhs = np.empty(3)
+    for i in range(3):
+        rhs[i] = dx[i, i] * P_L[i] + Ko[i] * eo2[i] + theta_bar[1 + i]
+    rhs -= (Cc + CL * m) @ ydr + Gc + GL * m
+    A = Mc + ML * m
+    for i in range(3):
+        A[i, i] += dt * Ko[i]
+    yddr = np.linalg.solve(A, rhs)
+    w = CL @ ydr + GL + ML @ yddr
+    return yddr, w, eo2
+
+
+class ObserverARC(Controller):
+    name = "observer"
+    theta_names = THETA_NAMES + tuple("obs_" + n for n in THETA_NAMES)
+
+    def __init__(self, nominal, reference, dt, k1=PAPER_GAINS["k1"], K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"],
+                 Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"], ko1=PAPER_GAINS["ko1"], Ko2=PAPER_GAINS["Ko2"],
+                 kos=ROBUST_GAINS["kos"], Gamma=PAPER_GAINS["Gamma"], Gamma_o=PAPER_GAINS["Gamma_o"],
+                 theta0=(0.0, 0.0, 0.0, 0.0), adapt=True):
+        super().__init__(nominal, reference, dt)
+        self.chain = nominal.dynamics.chain
+        self.hyd = HydraulicNominal(nominal.params)
+        self.k1 = float(k1)
+        self.K2, self.K3, self.Ks2, self.ks3 = (np.asarray(v, float) for v in (K2, K3, Ks2, ks3))
+        self.ko1 = float(ko1)
+        self.Ko2, self.kos = np.asarray(Ko2, float), np.asarray(kos, float)
+        self.Gamma = np.asarray(Gamma, float) * (1.0 if adapt else 0.0)
+        self.Gamma_o = np.asarray(Gamma_o, float) * (1.0 if adapt else 0.0)
+        self.theta0 = np.clip(np.asarray(theta0, float), THETA_MIN, THETA_MAX)
+        self._ref = np.empty((4, 3))
+        self._ref_args = reference.args()
+
+    def reset(self, t, meas: Measurement):
+        self.theta = self.theta0.copy()
+        self.theta_bar = self.theta0.copy()
+        self.y = np.array(meas.q, float)
+        self.ydr = np.array(meas.qd, float)  # ydot_r = ydot - k_o1 (q - y), with y = q at start
+
+    @property
+    def theta_hat(self):
+        return np.concatenate([self.theta, self.theta_bar])
+
+    @property
+    def theta_bounds(self):
+        lo, hi = np.tile(THETA_MIN, 2), np.tile(THETA_MAX, 2)
+        return np.column_stack([lo, hi])
+
+    def update(self, t, meas: Measurement):
+        h = self.hyd
+        q, qd = np.asarray(meas.q, float), np.asarray(meas.qd, float)
+        P_L = h.A1 * meas.P1 - h.A2 * meas.P2
+        reference_eval(t, *self._ref_args, self._ref)
+        r0, r1, r2, r3 = self._ref
+        # observer, eqs. (14)-(18)
+        eo1 = q - self.y
+        ydr = self.ydr
+        yddr, w, eo2 = observer_accel(self.chain, q, qd, ydr, P_L, self.theta_bar, self.Ko2 + self.kos, self.dt)
+        # step 1 adaptation function tau_2 = phi_2' z2 (measured velocity)
+        phi2, z2 = step1_regressor(self.chain, q, qd, r0, r1, r2, self.k1)
+        theta_rate = self.Gamma * (phi2.T @ z2)
+        # eq. (24) with phi^_3 = 0 for m_L, T_n (beta_e known): the rate is known before P^_Ld is used
+        theta_rate_proj = theta_rate.copy()
+        for i in range(4):
+            if (self.theta[i] >= THETA_MAX[i] and theta_rate[i] > 0) or (self.theta[i] <= THETA_MIN[i] and theta_rate[i] < 0):
+                theta_rate_proj[i] = 0.0
+        # P^_Ld and its exact time derivative along (qd, yddot_r, theta^-dot, reference)
+        PLd, PLd_rate = virtual_control_rate(self.chain, q, ydr, self.theta, r0, r1, r2, qd, yddr,
+                                             theta_rate_proj, r1, r2, r3, self.k1, self.K2, self.Ks2)
+        x, dx = cylinder_geometry(self.chain, q)
+        J = np.diag(dx).copy()
+        z3 = P_L - PLd
+        Q0 = compressibility_flow(x, J * qd, h.A1, h.A2, h.Vh1, h.Vh2)
+        QLd = Q0 + (PLd_rate - J * z2) / h.beta_e - (self.K3 + self.ks3) * z3 / h.beta_e
+        u = valve_command(QLd, meas.P1, meas.P2, x, *h.args())
+        # state updates (forward Euler at the controller rate)
+        self.theta = integrate_projected(self.theta, theta_rate, THETA_MIN, THETA_MAX, self.dt)
+        obs_rate = np.empty(4)
+        obs_rate[0] = -self.Gamma_o[0] * (w @ eo2)
+        obs_rate[1:] = self.Gamma_o[1:] * eo2
+        self.theta_bar = integrate_projected(self.theta_bar, obs_rate, THETA_MIN, THETA_MAX, self.dt)
+        # The observer is integrated in the states (y, ydot_r): d/dt ydot_r = yddot_r exactly (eq. 14),
+        # and ydot = ydot_r + k_o1 e_o1. Integrating (y, ydot) by Euler instead leaves a velocity bias of
+        # about k_o1 dt qdd / (2 rate), 0.07 rad/s here; this form has none.
+        self.y = self.y + self.dt * (ydr + self.ko1 * eo1)
+        self.ydr = ydr + self.dt * yddr
+        return u
+
+
+@register("observer")
+def make(nominal, reference, dt, **options):
+    return ObserverARC(nominal, reference, dt, **options)

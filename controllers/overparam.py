@@ -1,1 +1,168 @@
-"""(being written)"""
+"""Overparametrizing coordinated ARC (Bu & Yao 2001; paper eqs. 25-36).
+
+Multiplying the arm dynamics by adj M (eq. 25) gives I qdd = -C_t qd - G_t + adj(M) dx/dq P_L + d_n + d~
+(eq. 27) with I = |M|: the joint acceleration enters linearly in beta (eq. 29, 12 parameters for
+n = 3), so the derivative of P_Ld needs no acceleration measurement. Step 1 is the same as the
+observer design (eqs. 11-13, shared in :mod:`controllers.arc_core`).
+
+Step 2, derived from V3 = V2 + 1/2 I z3' z3 (I = |M| > 0 is a scalar weight), and where it departs
+from the printed equations:
+* I z3-dot = I (a - D) - W (I qdd), with a = beta_e (Q_L - Q_0), Q_0 = (A1^2/V1 + A2^2/V2) dx/dq qd,
+  D = dP_Ld/dq qd + dP_Ld/dtheta theta-dot + dP_Ld/dt and W = dP_Ld/dqd. Because I multiplies the
+  control, the model compensation divides by I^ = I_c + sum I_si beta^_i (> 0 since beta^_1..3 >= 0):
+  a_a = D + (1/I^) [W (I qdd)^ - dx/dq z2 - 1/2 (dI/dt)^ z3 - I_c K3 z3]. Eq. (33) prints this without the
+  1/I^ (dimensionally it needs it); with it, the regressor is exactly eq. (35).
+* eq. (32): the calculable quantities I^, C_t^, G_t^, d_n^, Mbar^ are built from beta^ (printed: beta~).
+* eqs. (33), (35): the "1/2 I^ z3" terms are 1/2 (dI/dt) z3, from differentiating the I-weighted
+  Lyapunov term; dI/dt = sum_i beta_i dI_si/dt is linear in beta, so its coefficients enter phi3.
+* eq. (35): phi_3(n+1..2n) = -dP_Ld/dqd Mbar_{0..n-1} (printed dP_Ld/dq): d_n enters through qdd.
+  The theta-dot and dP/dtheta there are the estimates' (theta^-dot).
+* adaptation (36): beta^-dot = Proj(Gamma_beta phi3' z3) and theta^-dot = Proj(Gamma_theta tau_2); with
+  beta~ = beta^ - beta the z3 residual is -z3' phi3 beta~, which this law cancels in V3-dot.
+* robust term: beta_e Q_Lds = -k_s3 z3 (condition ii: z3' I beta_e Q_Lds = -I k_s3 |z3|^2 <= 0; condition i
+  holds with eps_3 = h_3^2 / (4 I_min k_s3) for h_3 >= |phi3| (beta_max - beta_min) + |W| delta).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from hydroarc_mj.dynamics import (coriolis_terms, cylinder_geometry, det_adj_terms, gravity_terms,
+                                  mass_matrix_terms)
+from hydroarc_mj.trajectory import reference_eval
+
+from . import register
+from .arc_core import CS_STEP, step1_regressor, virtual_control_rate
+from .base import Controller, Measurement
+from .common import HydraulicNominal, compressibility_flow, integrate_projected, project_rate, valve_command
+from .observer import ROBUST_GAINS, THETA_MAX, THETA_MIN, THETA_NAMES
+
+M_MAX = THETA_MAX[0]
+T_MAX = THETA_MAX[1]
+BETA_NAMES = ("beta_mL", "beta_mL2", "beta_mL3", "beta_T1", "beta_T2", "beta_T3", "beta_mLT1", "beta_mLT2",
+              "beta_mLT3", "beta_mL2T1", "beta_mL2T2", "beta_mL2T3")
+# bounds implied by m_L in [0, 60] kg and |T_n| <= 200 N m (eq. 29)
+BETA_MIN = np.array([0.0, 0.0, 0.0] + [-T_MAX] * 3 + [-M_MAX * T_MAX] * 3 + [-M_MAX ** 2 * T_MAX] * 3)
+BETA_MAX = np.array([M_MAX, M_MAX ** 2, M_MAX ** 3] + [T_MAX] * 3 + [M_MAX * T_MAX] * 3 + [M_MAX ** 2 * T_MAX] * 3)
+
+PAPER_GAINS = dict(k1=160.0, K2=(160.0, 200.0, 220.0), K3=(160.0, 200.0, 220.0),
+                   Gamma_theta=(35.0, 1e-6, 1e-6, 1e-6),
+                   Gamma_beta=(30.0, 2e-9, 2e-7, 1e-8, 1e-7, 1e-7, 1e-9, 1e-8, 1e-8, 1e-10, 1e-9, 1e-9))
+
+
+@njit(cache=True)
+def adjugate_model(chain, q, qd):
+    """Coefficients in m_L of I = |M|, its rate dI/dt, C_t qd + G_t and adj M (eqs. 26-28).
+
+    Returns I (4,), Idot (4,), CG (4, 3) with C_t qd + G_t = sum_i CG[i] m_L^i, Mbar (3, 3, 3).
+    dI/dt coefficients by complex step along qd (exact).
+    """
+    Mc, ML = mass_matrix_terms(chain, q)
+    Cc, CL = coriolis_terms(chain, q, qd)
+    Gc, GL = gravity_terms(chain, q)
+    I, Mbar = det_adj_terms(Mc, ML)
+    h = CS_STEP
+    qc = q + 1j * h * qd
+    Mcc, MLc = mass_matrix_terms(chain, qc)
+    Ic, _ = det_adj_terms(Mcc, MLc)
+    Idot = Ic.imag / h
+    cc = Cc @ qd + Gc
+    cl = CL @ qd + GL
+    CG = np.zeros((4, 3))
+    CG[0] = Mbar[0] @ cc
+    CG[1] = Mbar[1] @ cc + Mbar[0] @ cl
+    CG[2] = Mbar[2] @ cc + Mbar[1] @ cl
+    CG[3] = Mbar[2] @ cl
+    return I, Idot, CG, Mbar
+
+
+@njit(cache=True)
+def step2_overparam(I, Idot, CG, Mbar, beta, W, D, JPL, Jz2, z3, K3, ks3):
+    """a = beta_e (Q_Ld - Q_0) and the regressor phi3 (3, 12) of eq. (35)."""
+    Ihat = I[0] + beta[0] * I[1] + beta[1] * I[2] + beta[2] * I[3]
+    Idot_hat = Idot[0] + beta[0] * Idot[1] + beta[1] * Idot[2] + beta[2] * Idot[3]
+    # (I qdd)^ = -(C_t qd + G_t)^ + Mbar^ dx/dq P_L + d_n^
+    mb = Mbar[0] + beta[0] * Mbar[1] + beta[1] * Mbar[2]
+    Iqdd = -(CG[0] + beta[0] * CG[1] + beta[1] * CG[2] + beta[2] * CG[3]) + mb @ JPL
+    Iqdd += Mbar[0] @ beta[3:6] + Mbar[1] @ beta[6:9] + Mbar[2] @ beta[9:12]
+    a_a = D + (W @ Iqdd - Jz2 - 0.5 * Idot_hat * z3 - I[0] * K3 * z3) / Ihat
+    phi = np.zeros((3, 12))
+    r = a_a - D
+    for i in range(3):
+        v = CG[i + 1].copy()
+        if i < 2:
+            v -= Mbar[i + 1] @ JPL
+        col = I[i + 1] * r + 0.5 * Idot[i + 1] * z3 + W @ v
+        phi[:, i] = col
+    for blk in range(3):
+        WM = W @ Mbar[blk]
+        for j in range(3):
+            phi[:, 3 + 3 * blk + j] = -WM[:, j]
+    return a_a - ks3 * z3, phi
+
+
+class OverparamARC(Controller):
+    name = "overparam"
+    theta_names = THETA_NAMES + BETA_NAMES
+
+    def __init__(self, nominal, reference, dt, k1=PAPER_GAINS["k1"], K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"],
+                 Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"], Gamma_theta=PAPER_GAINS["Gamma_theta"],
+                 Gamma_beta=PAPER_GAINS["Gamma_beta"], theta0=(0.0, 0.0, 0.0, 0.0), adapt=True):
+        super().__init__(nominal, reference, dt)
+        self.chain = nominal.dynamics.chain
+        self.hyd = HydraulicNominal(nominal.params)
+        self.k1 = float(k1)
+        self.K2, self.K3, self.Ks2, self.ks3 = (np.asarray(v, float) for v in (K2, K3, Ks2, ks3))
+        self.Gamma_theta = np.asarray(Gamma_theta, float) * (1.0 if adapt else 0.0)
+        self.Gamma_beta = np.asarray(Gamma_beta, float) * (1.0 if adapt else 0.0)
+        self.theta0 = np.clip(np.asarray(theta0, float), THETA_MIN, THETA_MAX)
+        self._ref = np.empty((4, 3))
+        self._ref_args = reference.args()
+
+    def reset(self, t, meas: Measurement):
+        self.theta = self.theta0.copy()
+        m, T = self.theta0[0], self.theta0[1:]
+        self.beta = np.clip(np.concatenate([[m, m * m, m ** 3], T, m * T, m * m * T]), BETA_MIN, BETA_MAX)
+
+    @property
+    def theta_hat(self):
+        return np.concatenate([self.theta, self.beta])
+
+    @property
+    def theta_bounds(self):
+        return np.column_stack([np.concatenate([THETA_MIN, BETA_MIN]), np.concatenate([THETA_MAX, BETA_MAX])])
+
+    def update(self, t, meas: Measurement):
+        h = self.hyd
+        q, qd = np.asarray(meas.q, float), np.asarray(meas.qd, float)
+        P_L = h.A1 * meas.P1 - h.A2 * meas.P2
+        reference_eval(t, *self._ref_args, self._ref)
+        r0, r1, r2, r3 = self._ref
+        phi2, z2 = step1_regressor(self.chain, q, qd, r0, r1, r2, self.k1)
+        theta_rate = project_rate(self.theta, self.Gamma_theta * (phi2.T @ z2), THETA_MIN, THETA_MAX)
+        z0 = np.zeros(3)
+        args = (self.k1, self.K2, self.Ks2)
+        # D = dP/dq qd + dP/dtheta theta-dot + dP/dt ; W = dP/dqd (exact, complex step)
+        PLd, D = virtual_control_rate(self.chain, q, qd, self.theta, r0, r1, r2, qd, z0, theta_rate, r1, r2, r3, *args)
+        W = np.empty((3, 3))
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = 1.0
+            W[:, j] = virtual_control_rate(self.chain, q, qd, self.theta, r0, r1, r2, z0, e, np.zeros(4),
+                                           z0, z0, z0, *args)[1]
+        x, dx = cylinder_geometry(self.chain, q)
+        J = np.diag(dx).copy()
+        z3 = P_L - PLd
+        I, Idot, CG, Mbar = adjugate_model(self.chain, q, qd)
+        a, phi3 = step2_overparam(I, Idot, CG, Mbar, self.beta, W, D, J * P_L, J * z2, z3, self.K3, self.ks3)
+        Q0 = compressibility_flow(x, J * qd, h.A1, h.A2, h.Vh1, h.Vh2)
+        u = valve_command(Q0 + a / h.beta_e, meas.P1, meas.P2, x, *h.args())
+        self.theta = integrate_projected(self.theta, theta_rate, THETA_MIN, THETA_MAX, self.dt)
+        self.beta = integrate_projected(self.beta, self.Gamma_beta * (phi3.T @ z3), BETA_MIN, BETA_MAX, self.dt)
+        return u
+
+
+@register("overparam")
+def make(nominal, reference, dt, **options):
+    return OverparamARC(nominal, reference, dt, **options)

@@ -1,0 +1,92 @@
+"""Step 1 of the coordinated ARC designs (paper eqs. 11-13) and its exact derivatives.
+
+The virtual control P_Ld(q, qd, theta, t) (eq. 11) is written once, generic in dtype, so that its
+partial derivatives with respect to q, qd, theta-hat and t are taken by complex-step differentiation:
+for a real-analytic f, f'(x) v = Im f(x + i h v) / h with no subtractive cancellation, so with
+h = 1e-30 the derivative is exact to round-off (it is forward-mode automatic differentiation with
+the imaginary part as the tangent). The time dependence enters through the reference only, so
+dP_Ld/dt is the directional derivative along (qd_d, qdd_d, qddd_d) in the reference arguments.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from hydroarc_mj.dynamics import (coriolis_terms, cylinder_geometry, gravity_terms,
+                                  mass_matrix_terms)
+
+CS_STEP = 1e-30  # complex-step size: far below round-off of any term, so Im/h is exact
+
+
+@njit(cache=True)
+def step1_errors(q, qd, r0, r1, r2, k1):
+    """z1 = q - q_d, z2 = qd - qd_r, qd_r = qd_d - k1 z1, qdd_r = qdd_d - k1 (qd - qd_d)."""
+    z1 = q - r0
+    qr1 = r1 - k1 * z1
+    z2 = qd - qr1
+    qr2 = r2 - k1 * (qd - r1)
+    return z1, z2, qr1, qr2
+
+
+@njit(cache=True)
+def virtual_control(chain, q, qd, th, r0, r1, r2, k1, K2, Ks2):
+    """P_Ld = P_Lda + P_Lds (eq. 11): desired cylinder force [N] for joint-space errors (eq. 13).
+
+    P_Lda = (dx/dq)^-1 [M^ qdd_r + C^ qd_r + G^ - theta^_2 - K2 z2], P_Lds = -(dx/dq)^-1 Ks2 z2.
+    th = [m_L, T_n1, T_n2, T_n3]. Any dtype (float for the law, complex for its derivatives).
+    """
+    z1, z2, qr1, qr2 = step1_errors(q, qd, r0, r1, r2, k1)
+    Mc, ML = mass_matrix_terms(chain, q)
+    Cc, CL = coriolis_terms(chain, q, qd)
+    Gc, GL = gravity_terms(chain, q)
+    x, dx = cylinder_geometry(chain, q)
+    m = th[0]
+    tau = (Mc + ML * m) @ qr2 + (Cc + CL * m) @ qr1 + Gc + GL * m - th[1:4] - (K2 + Ks2) * z2
+    out = np.empty(3, dtype=q.dtype)
+    for i in range(3):
+        out[i] = tau[i] / dx[i, i]
+    return out
+
+
+@njit(cache=True)
+def virtual_control_rate(chain, q, qd, th, r0, r1, r2, dq, dqd, dth, dr0, dr1, dr2, k1, K2, Ks2):
+    """(P_Ld, directional derivative of P_Ld along (dq, dqd, dth, dr0, dr1, dr2)), by complex step."""
+    h = CS_STEP
+    c = 1j * h
+    P = virtual_control(chain, q + c * dq, qd + c * dqd, th + c * dth, r0 + c * dr0, r1 + c * dr1,
+                        r2 + c * dr2, k1, K2, Ks2)
+    return P.real, P.imag / h
+
+
+def virtual_control_jacobians(chain, q, qd, th, ref, k1, K2, Ks2):
+    """Full partials of P_Ld (tests and analysis): dP/dq (3,3), dP/dqd (3,3), dP/dtheta (3,4), dP/dt (3,).
+
+    ``ref`` is (4, 3): q_d and its first three derivatives at t.
+    """
+    q, qd, th = (np.asarray(a, float) for a in (q, qd, th))
+    r0, r1, r2, r3 = (np.asarray(r, float) for r in ref)
+    z3, z4 = np.zeros(3), np.zeros(4)
+    cols = lambda n, fn: np.column_stack([fn(np.eye(n)[i]) for i in range(n)])
+    rate = lambda dq, dqd, dth, dr0, dr1, dr2: virtual_control_rate(
+        chain, q, qd, th, r0, r1, r2, dq, dqd, dth, dr0, dr1, dr2, k1, K2, Ks2)[1]
+    dPdq = cols(3, lambda e: rate(e, z3, z4, z3, z3, z3))
+    dPdqd = cols(3, lambda e: rate(z3, e, z4, z3, z3, z3))
+    dPdth = cols(4, lambda e: rate(z3, z3, e, z3, z3, z3))
+    dPdt = rate(z3, z3, z4, r1, r2, r3)
+    return dPdq, dPdqd, dPdth, dPdt
+
+
+@njit(cache=True)
+def step1_regressor(chain, q, qd, r0, r1, r2, k1):
+    """phi2 (3, 4) of eq. (13): [-M_L qdd_r - C_L qd_r - G_L, I], and z2."""
+    z1, z2, qr1, qr2 = step1_errors(q, qd, r0, r1, r2, k1)
+    Mc, ML = mass_matrix_terms(chain, q)
+    Cc, CL = coriolis_terms(chain, q, qd)
+    Gc, GL = gravity_terms(chain, q)
+    phi = np.zeros((3, 4))
+    col = -(ML @ qr2 + CL @ qr1 + GL)
+    for i in range(3):
+        phi[i, 0] = col[i]
+        phi[i, i + 1] = 1.0
+    return phi, z2

@@ -1,0 +1,305 @@
+"""The arm and its hydraulics as one smooth ODE, integrated by scipy: the plant's independent cross-check.
+
+State y = [q (3), qd (3), P1 (3), P2 (3)]:
+
+    M(q) qdd = dx/dq (A1 P1 - A2 P2) - C(q, qd) qd - G(q) - b (dx/dq)^2 qd + T
+    (dP1, dP2) = hydraulics.pressure_rates(u(t), P1, P2, x(q), dx/dq qd, ...)
+
+M, C, G and x(q) come from the analytic model (:class:`~hydroarc_mj.dynamics.ArmDynamics`), not
+from MuJoCo's recursive algorithms, and the pressures go through the same ``pressure_rates`` as the
+MuJoCo callback (one implementation of eq. 5). ``b`` is the tendon ``damping`` of the compiled model:
+a tendon force -b dL/dt maps to the joint as -b (dx/dq)^2 qd because each cylinder length depends
+on its own joint only (diagonal dx/dq).
+
+What the ODE does not model, so a cross-check must avoid it: Coulomb seal friction (MuJoCo's tendon
+``frictionloss`` is a constraint-solver force, not a smooth function of the state; the ODE refuses a
+model with nonzero frictionloss), joint and cylinder end stops (constraints as well), and the
+actuator range clamp on the pressures (the cavitation floor inside ``pressure_rates`` is modelled).
+
+The valve command is a function of time. The MuJoCo plant holds ``u(t_k)`` over plant step k; the
+ODE integrates with ``u(t)`` itself, restarting the integrator at every breakpoint of the command
+(where it jumps or kinks), so MuJoCo converges to this solution as its step shrinks.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple, Sequence
+
+import numpy as np
+from numba import njit
+from scipy.integrate import solve_ivp
+
+from .dynamics import ArmDynamics, coriolis_terms, cylinder_geometry, gravity_terms, mass_matrix_terms
+from .hydraulics import pressure_rates_packed
+from .model import ModelIds, build_model, packed_params
+from .params import ArmParams, default_params
+from .plant import holding_pressures
+
+_TIME_SNAP = 1e-12  # [s] a time this close to a command knot counts as at the knot (k*h rounding)
+
+
+class PiecewiseLinearCommand:
+    """Valve command u(t) [V], linear between knots, right-continuous at a repeated knot time.
+
+    ``times`` is non-decreasing; a time given twice makes a jump (the later value holds from that
+    instant). Before the first knot the first value holds, after the last knot the last one.
+
+    >>> u = PiecewiseLinearCommand([0, 0.5, 0.5, 1.0], [[0, 0, 0], [0, 0, 0], [2, 0, 0], [2, 1, 0]])
+    """
+
+    def __init__(self, times: Sequence[float], values):
+        t = np.asarray(times, dtype=float)
+        v = np.asarray(values, dtype=float)
+        if t.ndim != 1 or t.size < 1 or not np.all(np.isfinite(t)):
+            raise ValueError(f"command times must be a non-empty 1-D array of finite seconds; got {times!r}")
+        if np.any(np.diff(t) < 0):
+            raise ValueError("command times must be non-decreasing")
+        if v.shape != (t.size, 3) or not np.all(np.isfinite(v)):
+            raise ValueError(f"command values must be finite, shape ({t.size}, 3) volts; got shape {v.shape}")
+        self.times, self.values = t, v
+
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """Times where u jumps or kinks (the ODE restarts its integrator there)."""
+        return np.unique(self.times)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.segment(t)[0]
+
+    def segment(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(u(t), du/dt) on the piece that holds just after t."""
+        t_knot = self.times
+        k = int(np.searchsorted(t_knot, t + _TIME_SNAP, side="right"))  # knots at or before t
+        if k == 0:
+            return self.values[0].copy(), np.zeros(3)
+        if k == t_knot.size:
+            return self.values[-1].copy(), np.zeros(3)
+        t0, t1 = t_knot[k - 1], t_knot[k]
+        slope = (self.values[k] - self.values[k - 1]) / (t1 - t0)
+        return self.values[k - 1] + slope * (t - t0), slope
+
+
+class ReferenceSolution(NamedTuple):
+    """ODE solution on the requested time grid, arrays (time, joint)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    x: np.ndarray
+    nfev: int  # right-hand-side evaluations (plant steps for plant_open_loop)
+
+
+@njit(cache=True)
+def arm_rhs(y, u, chain, m_L, prm, damping, torque, out):
+    """dy/dt of the arm + hydraulics ODE, written into out (12,)."""
+    q = y[0:3]
+    qd = y[3:6]
+    P1 = y[6:9]
+    P2 = y[9:12]
+    Mc, ML = mass_matrix_terms(chain, q)
+    Cc, CL = coriolis_terms(chain, q, qd)
+    Gc, GL = gravity_terms(chain, q)
+    x, dx = cylinder_geometry(chain, q)
+    M = Mc + ML * m_L
+    C = Cc + CL * m_L
+    tau = torque - (C @ qd) - (Gc + GL * m_L)
+    for i in range(3):
+        a = dx[i, i]
+        tau[i] += a * (prm[i, 0] * P1[i] - prm[i, 1] * P2[i]) - damping[i] * a * a * qd[i]
+        dP1, dP2 = pressure_rates_packed(prm[i], u[i], P1[i], P2[i], x[i] + prm[i, 9], a * qd[i])
+        out[6 + i] = dP1
+        out[9 + i] = dP2
+    out[0:3] = qd
+    out[3:6] = np.linalg.solve(M, tau)
+
+
+class ReferenceArm:
+    """The ODE for one parameter set and payload; compiled once, integrated by :meth:`simulate`."""
+
+    def __init__(self, params: ArmParams | None = None, payload: float = 0.0, joint_torque=(0.0, 0.0, 0.0)):
+        self.params = default_params() if params is None else params
+        m = build_model(self.params, payload=payload)
+        ids = ModelIds(m)
+        coulomb = m.tendon_frictionloss[ids.tendons]
+        if np.any(coulomb != 0):
+            raise ValueError(f"ArmParams.coulomb_friction must be (0, 0, 0) for the reference ODE (Coulomb "
+                             f"friction is a MuJoCo constraint a smooth ODE cannot reproduce); got {coulomb.tolist()}")
+        self.payload = float(payload)
+        self.dynamics = ArmDynamics(m, self.params)
+        self.prm = packed_params(m, ids)
+        self.damping = np.array(m.tendon_damping[ids.tendons], dtype=float)
+        torque = np.asarray(joint_torque, dtype=float)
+        if torque.shape != (3,) or not np.all(np.isfinite(torque)):
+            raise ValueError(f"joint_torque must be 3 finite values [N m]; got {joint_torque!r}")
+        self.torque = torque
+        self.joint_range = m.jnt_range[ids.joints].copy()
+
+    def rhs(self, t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
+        out = np.empty(12)
+        arm_rhs(np.ascontiguousarray(y, dtype=float), np.asarray(u, dtype=float), self.dynamics.chain,
+                self.payload, self.prm, self.damping, self.torque, out)
+        return out
+
+    def initial_state(self, q0, qd0=None, P1_0=None, P2_0=None) -> np.ndarray:
+        """[q, qd, P1, P2]; pressures default to those that hold the arm at q0 (as HydraulicArm.reset)."""
+        q0 = np.asarray(q0, dtype=float)
+        if q0.shape != (3,) or not np.all(np.isfinite(q0)):
+            raise ValueError(f"q0 must be 3 finite angles (rad); got {q0!r}")
+        lo, hi = self.joint_range.T
+        if np.any(q0 < lo) or np.any(q0 > hi):
+            raise ValueError(f"q0 = {q0.tolist()} rad is outside the joint ranges {self.joint_range.tolist()}")
+        qd0 = np.zeros(3) if qd0 is None else np.asarray(qd0, dtype=float)
+        force = self.dynamics.gravity(q0, self.payload) / self.dynamics.dxdq(q0)
+        hP1, hP2 = holding_pressures(force, self.params)
+        P1 = hP1 if P1_0 is None else np.broadcast_to(np.asarray(P1_0, dtype=float), (3,))
+        P2 = hP2 if P2_0 is None else np.broadcast_to(np.asarray(P2_0, dtype=float), (3,))
+        return np.concatenate([q0, qd0, P1, P2])
+
+    def simulate(self, q0, command: Callable[[float], np.ndarray], t_end: float, t_eval=None,
+                 breakpoints: Sequence[float] | None = None, qd0=None, P1_0=None, P2_0=None,
+                 method: str = "DOP853", rtol: float = 1e-10, atol=None) -> ReferenceSolution:
+        """Integrate from rest (or the given state) at t = 0 to t_end under the valve command u(t).
+
+        ``command(t)`` returns 3 volts. The integrator restarts at ``breakpoints`` (default: the
+        command's own ``breakpoints`` attribute, if any) so that jumps and kinks in u are resolved.
+        ``atol`` defaults to 1e-10 of each state's scale (rad, rad/s, Ps).
+        """
+        t_end = float(t_end)
+        if not (np.isfinite(t_end) and t_end > 0):
+            raise ValueError(f"t_end must be > 0 s; got {t_end}")
+        t_eval = np.linspace(0.0, t_end, 201) if t_eval is None else np.asarray(t_eval, dtype=float)
+        if t_eval.ndim != 1 or np.any(np.diff(t_eval) <= 0) or t_eval[0] < 0 or t_eval[-1] > t_end * (1 + 1e-12):
+            raise ValueError("t_eval must be increasing times in [0, t_end]")
+        if atol is None:
+            atol = rtol * np.r_[np.ones(6), np.full(6, self.params.Ps)]
+        if breakpoints is None:
+            breakpoints = getattr(command, "breakpoints", ())
+        edges = np.unique(np.r_[0.0, [b for b in breakpoints if 0.0 < b < t_end], t_end])
+        y = self.initial_state(q0, qd0, P1_0, P2_0)
+        out = np.full((t_eval.size, 12), np.nan)
+        nfev = 0
+        chain, m_L, prm, damp, torque = self.dynamics.chain, self.payload, self.prm, self.damping, self.torque
+
+        for a, b in zip(edges[:-1], edges[1:]):
+            # u's right limit at a: a jump at a acts from a on, as in the plant's step k = a / h.
+            u_a, slope = _command_piece(command, a, b)
+
+            def fun(t, yy, u_a=u_a, slope=slope, a=a):
+                dy = np.empty(12)
+                arm_rhs(yy, u_a + slope * (t - a), chain, m_L, prm, damp, torque, dy)
+                return dy
+
+            last = b == edges[-1]
+            sel = (t_eval >= a) & ((t_eval <= b) if last else (t_eval < b))
+            pts = np.unique(np.r_[t_eval[sel], b])
+            sol = solve_ivp(fun, (a, b), y, method=method, t_eval=pts, rtol=rtol, atol=atol)
+            if sol.status != 0:
+                raise RuntimeError(f"reference ODE failed on [{a}, {b}] s: {sol.message}")
+            nfev += sol.nfev
+            out[sel] = sol.y[:, :sel.sum()].T
+            y = sol.y[:, -1]
+        x = np.array([self.dynamics.cylinder_x(row[0:3]) for row in out])
+        return ReferenceSolution(t_eval, out[:, 0:3], out[:, 3:6], out[:, 6:9], out[:, 9:12], x, nfev)
+
+
+def _command_piece(command, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """u at a (right limit) and its slope over (a, b): exact for a piecewise-linear command.
+
+    A general callable is taken as linear over the piece from its values just after a and at b;
+    give breakpoints fine enough for that to hold (or a :class:`PiecewiseLinearCommand`).
+    """
+    if hasattr(command, "segment"):
+        u_a, slope = command.segment(a)
+        return np.asarray(u_a, dtype=float), np.asarray(slope, dtype=float)
+    u_a = np.asarray(command(a), dtype=float)
+    u_b = np.asarray(command(b - _TIME_SNAP * 10), dtype=float)
+    return u_a, (u_b - u_a) / (b - a)
+
+
+def simulate_reference(params: ArmParams | None, payload: float, q0, command, t_end: float, t_eval=None,
+                       **options) -> ReferenceSolution:
+    """One call: build the ODE for (params, payload) and integrate it (see :meth:`ReferenceArm.simulate`)."""
+    joint_torque = options.pop("joint_torque", (0.0, 0.0, 0.0))
+    return ReferenceArm(params, payload, joint_torque).simulate(q0, command, t_end, t_eval, **options)
+
+
+def plant_open_loop(arm, q0, command, t_eval) -> ReferenceSolution:
+    """Drive a :class:`~hydroarc_mj.plant.HydraulicArm` open loop: u(t_k) held over plant step k.
+
+    ``t_eval`` must be multiples of the plant step. Returns the same arrays as the ODE, read from
+    MuJoCo's state (qpos, qvel, act) at each time: after ``mj_step`` the position and velocity
+    sensors still describe the state at the start of the last step, one step behind the pressures.
+    """
+    h = arm.timestep
+    t_eval = np.asarray(t_eval, dtype=float)
+    k_eval = np.rint(t_eval / h).astype(np.int64)
+    if np.any(np.abs(k_eval * h - t_eval) > 1e-9 * max(1.0, t_eval[-1])) or np.any(np.diff(k_eval) <= 0):
+        raise ValueError(f"t_eval must be increasing multiples of the plant step {h} s")
+    arm.reset(q=q0)
+    d, ids = arm.data, arm.ids
+    out = np.empty((t_eval.size, 12))
+    k = 0
+    for j, k_target in enumerate(k_eval):
+        while k < k_target:
+            arm.step(command(k * h))
+            k += 1
+        out[j] = np.r_[d.qpos[ids.qpos], d.qvel[ids.dof], d.act[ids.actadr], d.act[ids.actadr + 1]]
+    x = np.array([arm.dynamics.cylinder_x(row[0:3]) for row in out])
+    return ReferenceSolution(t_eval, out[:, 0:3], out[:, 3:6], out[:, 6:9], out[:, 9:12], x, k)
+
+
+# ----------------------------------------------------------------------------- the plant cross-check
+CROSSCHECK_Q0 = (-0.1, 0.1, -1.5)
+CROSSCHECK_PAYLOAD = 20.0  # [kg]
+CROSSCHECK_T_END = 2.0     # [s]
+CROSSCHECK_DT = 1e-3       # [s] comparison grid, a multiple of every plant step tried
+
+
+def crosscheck_command() -> PiecewiseLinearCommand:
+    """Steps and ramps of 1-2 V: joints move 0.11-0.21 rad, chamber pressures stay in 0.18-6.2 MPa.
+
+    The steps come from rest or hold the valve open; closing a valve on a moving joint would
+    cavitate a chamber (a clamp MuJoCo and the ODE treat differently).
+    """
+    return PiecewiseLinearCommand(
+        [0.0, 0.1, 0.1, 0.5, 0.9, 1.2, 1.2, 1.6, 2.0],
+        [[0, 0, 0], [0, 0, 0], [1.5, 1.5, -1.5], [1.5, 1.5, -1.5], [-1, -1.5, 1.5], [-1, -1.5, 1.5],
+         [-1, 0.5, 2.0], [1, 1.5, 0], [1, -1, -1]])
+
+
+class CrosscheckErrors(NamedTuple):
+    timestep: float
+    q_rel: np.ndarray    # (3,) max |q_mj - q_ode| / motion amplitude, per joint
+    qd_rel: np.ndarray   # (3,) max |qd_mj - qd_ode| / max |qd_ode|, per joint
+    P_rel: float         # max over chambers of |P_mj - P_ode| / Ps
+    wall_s: float        # wall time of the MuJoCo run
+
+
+def crosscheck(timesteps=(2.5e-4, 1.25e-4, 6.25e-5), params: ArmParams | None = None):
+    """MuJoCo plant vs the ODE, open loop under :func:`crosscheck_command`, for each plant step.
+
+    Runs without Coulomb friction (the ODE cannot model it); the tendon damping is kept. Returns
+    (reference solution, [CrosscheckErrors per step]).
+    """
+    import time
+
+    from .plant import HydraulicArm
+
+    params = (default_params() if params is None else params).replace(coulomb_friction=(0.0, 0.0, 0.0))
+    command = crosscheck_command()
+    t_eval = np.arange(0.0, CROSSCHECK_T_END + 0.5 * CROSSCHECK_DT, CROSSCHECK_DT)
+    ref = ReferenceArm(params, CROSSCHECK_PAYLOAD).simulate(CROSSCHECK_Q0, command, CROSSCHECK_T_END, t_eval)
+    amp = np.max(np.abs(ref.q - ref.q[0]), axis=0)
+    rows = []
+    for h in timesteps:
+        arm = HydraulicArm(payload=CROSSCHECK_PAYLOAD, params=params, timestep=h)
+        t0 = time.perf_counter()
+        mj = plant_open_loop(arm, CROSSCHECK_Q0, command, t_eval)
+        wall = time.perf_counter() - t0
+        P_err = max(np.max(np.abs(mj.P1 - ref.P1)), np.max(np.abs(mj.P2 - ref.P2))) / params.Ps
+        rows.append(CrosscheckErrors(h, np.max(np.abs(mj.q - ref.q), axis=0) / amp,
+                                     np.max(np.abs(mj.qd - ref.qd), axis=0) / np.max(np.abs(ref.qd), axis=0),
+                                     float(P_err), wall))
+    return ref, rows

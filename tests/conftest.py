@@ -1,0 +1,39 @@
+"""Shared fixtures: the parameter set and an arm factory (python-control habit: small, explicit)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from hydroarc_mj import ArmParams, HydraulicArm, default_params  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def params() -> ArmParams:
+    return default_params()
+
+
+@pytest.fixture(scope="session")
+def frictionless(params) -> ArmParams:
+    """No Coulomb and no viscous cylinder friction (what a smooth model or an energy balance needs)."""
+    return params.replace(coulomb_friction=(0.0, 0.0, 0.0), viscous_friction=(0.0, 0.0, 0.0))
+
+
+@pytest.fixture
+def make_arm(params):
+    """``make_arm(payload=0.0, params=None, timestep=None)`` -> a fresh HydraulicArm."""
+
+    def make(payload: float = 0.0, params_: ArmParams | None = None, timestep: float | None = None,
+             **changes) -> HydraulicArm:
+        p = params if params_ is None else params_
+        if changes:
+            p = p.replace(**changes)
+        return HydraulicArm(payload=payload, params=p, timestep=timestep)
+
+    return make

@@ -1,0 +1,85 @@
+"""The PID baseline: closed-loop error bounds, command range, anti-windup, option checks."""
+
+import numpy as np
+import pytest
+
+from controllers import make_controller
+from controllers.pid import PID, pid_step
+from hydroarc_mj.simulation import nominal_model, run_case
+from hydroarc_mj.trajectory import ReferenceMotion
+
+CASES = ("no_load", "load", "noise")
+# Bounds = 1.5 x the values measured with the default gains (plant dt 2.5e-4 s, controller 1 kHz):
+#   max|e| after 0.5 s [rad]          RMS e [rad]
+#   no_load  6.07e-3 3.12e-3 1.73e-3   1.50e-3 5.52e-4 4.12e-4
+#   load     3.33e-2 1.78e-2 1.05e-2   1.02e-2 4.48e-3 2.87e-3
+#   noise    6.06e-3 3.12e-3 1.71e-3   1.50e-3 5.53e-4 4.12e-4
+MEASURED_LATE = {"no_load": (6.07e-3, 3.12e-3, 1.73e-3), "load": (3.33e-2, 1.78e-2, 1.05e-2),
+                 "noise": (6.06e-3, 3.12e-3, 1.71e-3)}
+MEASURED_RMS = {"no_load": (1.50e-3, 5.52e-4, 4.12e-4), "load": (1.02e-2, 4.48e-3, 2.87e-3),
+                "noise": (1.50e-3, 5.53e-4, 4.12e-4)}
+MARGIN = 1.5
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {c: run_case(c, "pid") for c in CASES}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_tracking_within_measured_bounds(runs, case):
+    m = runs[case].metrics()
+    assert m["diverged"] is None
+    assert np.all(np.array(m["max_abs_e_after_0.5s"]) <= MARGIN * np.array(MEASURED_LATE[case]))
+    assert np.all(np.array(m["rms_e"]) <= MARGIN * np.array(MEASURED_RMS[case]))
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_commands_finite_and_below_saturation(runs, case):
+    u = runs[case].u
+    # measured peaks 5.3, 5.0, 5.3 V: the tuned loop never needs the valve limit
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) < 7.0
+
+
+def test_no_adaptation(runs):
+    assert runs["no_load"].theta_names == ()
+    assert runs["no_load"].theta_hat.shape[1] == 0
+
+
+def test_settles_at_the_end(runs):
+    """The integral removes the payload's offset: at the end of the final rest the loaded arm is
+    within 2e-3 rad of the goal (measured 2e-4, 5e-4, 6e-4 rad)."""
+    e_end = np.abs(runs["load"].e[-1])
+    assert np.all(e_end < 2e-3)
+
+
+def test_anti_windup_freezes_integral_at_saturation():
+    nominal = nominal_model()
+    ctrl = PID(nominal, ReferenceMotion(), 1e-3)
+    q = np.array([0.0, 0.0, -1.57])
+    ref = np.zeros((4, 3))
+    ref[0] = q + np.array([0.5, 0.5, -0.5])   # a large error: the valve saturates
+    P1 = np.full(3, 3e6)
+    P2 = np.full(3, 3e6)
+    G = nominal.dynamics.gravity(q)
+    integ = np.zeros(3)
+    args = (ctrl.kp, ctrl.ki, ctrl.kd, ctrl.kpress, 0.0, *ctrl.geometry.args(), *ctrl.hyd.args(), 1e-3)
+    u, integ_out, _ = pid_step(q, np.zeros(3), P1, P2, ref, G, integ, np.zeros(3), *args)
+    assert np.all(np.abs(u) == 10.0)
+    np.testing.assert_array_equal(integ_out, 0.0)
+    # a small error leaves the valve unsaturated and the integral runs
+    ref[0] = q + 1e-4
+    u, integ_out, _ = pid_step(q, np.zeros(3), P1, P2, ref, G, integ, np.zeros(3), *args)
+    assert np.all(np.abs(u) < 10.0)
+    np.testing.assert_allclose(integ_out, 1e-7)
+
+
+def test_bad_options_raise():
+    nominal = nominal_model()
+    ref = ReferenceMotion()
+    with pytest.raises(ValueError, match="kp"):
+        make_controller("pid", nominal, ref, 1e-3, kp=[1.0, -1.0, 1.0])
+    with pytest.raises(ValueError, match="ki"):
+        make_controller("pid", nominal, ref, 1e-3, ki=[1.0, 1.0])
+    with pytest.raises(ValueError, match="pressure_hpf"):
+        make_controller("pid", nominal, ref, 1e-3, pressure_hpf=-1.0)
