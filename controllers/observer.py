@@ -49,6 +49,15 @@ PAPER_GAINS = dict(k1=200.0, K2=(310.0, 250.0, 240.0), K3=(310.0, 250.0, 240.0),
 # K_s2 = (1500, 1500, 800) N m s gives eps_2 = (27, 27, 50) N m rad/s. Observer: T_os = k_os e_o2 with
 # k_os = (5000, 5000, 2500) N m s: e_o2 = (friction torque)/(K_o2 + k_os) ~ 2e-3 rad/s instead of 2e-2
 # with the paper's K_o2 alone (the observer's ydot_r enters P^_Ld through dP_Ld/dqd ~ 3e4 N s/rad).
+# Adaptation rates. The paper's Gamma for T_n (100-140) is far too slow for the cylinder friction of
+# this plant, so the T_n estimates use the rates of the independent ARC's lumped-disturbance adaptation,
+# (5e4, 5e4, 1e4), and the three ARCs compare on equal terms. The payload gain keeps the paper's ratio
+# to the T_n gains (1 : 100), i.e. 500: at rest the payload's weight is seen by both m_L and T_n and the
+# gain ratio decides which estimate takes it. Measured (max |e| after 0.5 s, rad): paper Gamma, case 1
+# (4.5, 4.4, 1.3)e-3; these gains, case 1 (1.4, 1.8, 1.3)e-4 and case 2 (1.7, 9.0, 4.1)e-4 with the
+# m_L estimate at 28 kg (with Gamma_mL = 1 it stays at 7 kg and case 2 is 5x worse).
+GAMMA_MASS = 500.0
+GAMMA_T = (5e4, 5e4, 1e4)
 ROBUST_GAINS = dict(Ks2=(1500.0, 1500.0, 800.0), ks3=(0.0, 0.0, 0.0), kos=(5000.0, 5000.0, 2500.0))
 
 
@@ -84,7 +93,7 @@ class ObserverARC(Controller):
 
     def __init__(self, nominal, reference, dt, k1=PAPER_GAINS["k1"], K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"],
                  Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"], ko1=PAPER_GAINS["ko1"], Ko2=PAPER_GAINS["Ko2"],
-                 kos=ROBUST_GAINS["kos"], Gamma=PAPER_GAINS["Gamma"], Gamma_o=PAPER_GAINS["Gamma_o"],
+                 kos=ROBUST_GAINS["kos"], Gamma=(GAMMA_MASS,) + GAMMA_T, Gamma_o=PAPER_GAINS["Gamma_o"],
                  theta0=(0.0, 0.0, 0.0, 0.0), adapt=True):
         super().__init__(nominal, reference, dt)
         self.chain = nominal.dynamics.chain

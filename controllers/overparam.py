@@ -36,7 +36,7 @@ from . import register
 from .arc_core import CS_STEP, step1_regressor, virtual_control_rate
 from .base import Controller, Measurement
 from .common import HydraulicNominal, compressibility_flow, integrate_projected, project_rate, valve_command
-from .observer import ROBUST_GAINS, THETA_MAX, THETA_MIN, THETA_NAMES
+from .observer import GAMMA_T, ROBUST_GAINS, THETA_MAX, THETA_MIN, THETA_NAMES
 
 M_MAX = THETA_MAX[0]
 T_MAX = THETA_MAX[1]
@@ -49,6 +49,14 @@ BETA_MAX = np.array([M_MAX, M_MAX ** 2, M_MAX ** 3] + [T_MAX] * 3 + [M_MAX * T_M
 PAPER_GAINS = dict(k1=160.0, K2=(160.0, 200.0, 220.0), K3=(160.0, 200.0, 220.0),
                    Gamma_theta=(35.0, 1e-6, 1e-6, 1e-6),
                    Gamma_beta=(30.0, 2e-9, 2e-7, 1e-8, 1e-7, 1e-7, 1e-9, 1e-8, 1e-8, 1e-10, 1e-9, 1e-9))
+# Gamma_beta for beta_1..3 (m_L, m_L^2, m_L^3) rescaled to this arm. Their regressors I_si (a - D) are
+# about (7e7, 4e6, 6e4) here (I_s = 720, 39, 0.62 at q_start; a - D ~ 1e5 N/s): with the paper's 30 the
+# estimate of m_L jumps between its bounds every sample, and with 2e-9, 2e-7 the estimates of m_L^2, m_L^3
+# never move, so I^ = |M|^ stays at the payload-free value (24x too small with 30 kg) and the step-2 loop
+# W M^-1 dx/dq P_L gains positive feedback k1 (M/M^ - 1) > K3: the valve chatters in case 2 (measured:
+# total variation 4000-12000 V/s). Chosen: each beta_i can cross its range in about 0.5 s at |z3| = 10 N.
+# The T_n blocks keep the paper's gains (their regressors -W Mbar_k are of the paper's scale).
+GAMMA_BETA = (1e-7, 5e-5, 0.1, 1e-8, 1e-7, 1e-7, 1e-9, 1e-8, 1e-8, 1e-10, 1e-9, 1e-9)
 
 
 @njit(cache=True)
@@ -107,8 +115,8 @@ class OverparamARC(Controller):
     theta_names = THETA_NAMES + BETA_NAMES
 
     def __init__(self, nominal, reference, dt, k1=PAPER_GAINS["k1"], K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"],
-                 Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"], Gamma_theta=PAPER_GAINS["Gamma_theta"],
-                 Gamma_beta=PAPER_GAINS["Gamma_beta"], theta0=(0.0, 0.0, 0.0, 0.0), adapt=True):
+                 Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"], Gamma_theta=(PAPER_GAINS["Gamma_theta"][0],) + GAMMA_T,
+                 Gamma_beta=GAMMA_BETA, theta0=(0.0, 0.0, 0.0, 0.0), adapt=True):
         super().__init__(nominal, reference, dt)
         self.chain = nominal.dynamics.chain
         self.hyd = HydraulicNominal(nominal.params)

@@ -18,7 +18,7 @@ import threading
 import mujoco
 import numpy as np
 
-from .hydraulics import BIAS, TAG, cylinder_force, pressure_rates
+from .hydraulics import BIAS, TAG, cylinder_force, pressure_rates, seal_friction
 
 _lock = threading.Lock()
 _installed = False
@@ -41,7 +41,7 @@ def act_dyn(m, d, i):
 
 
 def act_bias(m, d, i):
-    """Cylinder force A1 P1 - A2 P2 from the next-step pressures act + h act_dot.
+    """Cylinder force A1 P1 - A2 P2 from the next-step pressures act + h act_dot, less seal friction.
 
     MuJoCo has already filled act_dot for this forward pass. Using the pressures at the end of the
     step (a semi-implicit Euler for the pressure-velocity pair) keeps the closed-valve hydraulic
@@ -54,7 +54,8 @@ def act_bias(m, d, i):
     h = m.opt.timestep
     act = d.act
     act_dot = d.act_dot
-    return cylinder_force(act[adr] + h * act_dot[adr], act[adr + 1] + h * act_dot[adr + 1], b[0], b[1])
+    return (cylinder_force(act[adr] + h * act_dot[adr], act[adr + 1] + h * act_dot[adr + 1], b[0], b[1])
+            - seal_friction(d.actuator_velocity[i], b[5], b[6]))
 
 
 def install() -> None:

@@ -77,9 +77,10 @@ def tracking_errors(case: str, runs: dict, path, controllers=ARC_CONTROLLERS) ->
             ax.plot(r.t, (r.q[:, j] - r.q_des[:, j]) * MRAD, label=_label(c), **_style(c))
         ax.set_ylabel(f"{joint} e [mrad]")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=len(names), fontsize=8)
     axes[-1].set_xlabel("time [s]")
-    axes[0].set_title(f"Tracking error {CASE_TITLES.get(case, case)} (paper Figs. {PAPER_FIGS.get(case, ('?',))[0]})")
+    fig.suptitle(f"Tracking error {CASE_TITLES.get(case, case)} (paper Figs. {PAPER_FIGS.get(case, ('?',))[0]})",
+                 fontsize=10)
     return _save(fig, path)
 
 

@@ -23,9 +23,9 @@ from numba import njit
 PRM = dict(A1=0, A2=1, Vh1=2, Vh2=3, kq1=4, kq2=5, beta_e=6, Ps=7, Pr=8, L0=9)
 # actuator_biasprm[i] layout; TAG marks an actuator as a hydroarc cylinder so the global callback
 # leaves any other user-dynamics actuator in the process alone.
-BIAS = dict(A1=0, A2=1, P_vapour=2, dP_laminar=3, u_max=4, tag=9)
+BIAS = dict(A1=0, A2=1, P_vapour=2, dP_laminar=3, u_max=4, coulomb=5, coulomb_velocity=6, tag=9)
 TAG = 7.02e7  # arbitrary marker value ("hydroarc")
-N_PRM = 13  # the packed vector: dynprm[0:10] + biasprm[2:5]
+N_PRM = 15  # the packed vector: dynprm[0:10] + biasprm[2:7]
 
 
 @njit(cache=True)
@@ -88,13 +88,25 @@ def cylinder_force(P1, P2, A1, A2):
     return A1 * P1 - A2 * P2
 
 
-def pack_params(params, L0) -> np.ndarray:
-    """(3, N_PRM) packed per-cylinder vectors from an ArmParams and the x = 0 lengths L0 [m]."""
+@njit(cache=True)
+def seal_friction(xd, Fc, v_c):
+    """Coulomb seal friction opposing the rod velocity [N], smoothed: Fc tanh(xd / v_c).
+
+    A smooth law (rather than MuJoCo's frictionloss constraint) so that the plant converges with its
+    step like the rest of the ODE and the scipy reference integrates the same equation. With
+    v_c = 1 mm/s the force is within 2% of Fc above 2.3 mm/s (peak rod speeds are ~0.2 m/s).
+    """
+    return Fc * np.tanh(xd / v_c)
+
+
+def pack_params(params, L0, coulomb) -> np.ndarray:
+    """(3, N_PRM) packed per-cylinder vectors from an ArmParams, the x = 0 lengths L0 [m] and the
+    Coulomb friction levels [N]."""
     out = np.empty((3, N_PRM))
     for i in range(3):
         out[i, :10] = (params.A1[i], params.A2[i], params.Vh1[i], params.Vh2[i], params.kq1[i],
                        params.kq2[i], params.beta_e, params.Ps, params.Pr, L0[i])
-        out[i, 10:] = (params.P_vapour, params.dP_laminar, params.u_max)
+        out[i, 10:] = (params.P_vapour, params.dP_laminar, params.u_max, coulomb[i], params.coulomb_velocity)
     return out
 
 

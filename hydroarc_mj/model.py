@@ -85,7 +85,13 @@ def build_model(params: ArmParams | None = None, payload: float = 0.0,
         m.opt.timestep = timestep
     ids = ModelIds(m)
     L0 = retracted_lengths(m, ids, params.stroke_margin)
-    prm = pack_params(params, L0)
+    # Coulomb seal friction: the level is the tendon frictionloss of the MJCF (or the ArmParams
+    # override); hydroarc applies it as the smooth law hydraulics.seal_friction in the cylinder force
+    # callback, so MuJoCo's own frictionloss constraint is switched off.
+    coulomb = (np.array(m.tendon_frictionloss[ids.tendons]) if params.coulomb_friction is None
+               else np.asarray(params.coulomb_friction, float))
+    m.tendon_frictionloss[ids.tendons] = 0.0
+    prm = pack_params(params, L0, coulomb)
     for k, a in enumerate(ids.actuators):
         m.actuator_dynprm[a, :10] = prm[k, :10]
         m.actuator_biasprm[a, :] = 0.0
@@ -94,11 +100,11 @@ def build_model(params: ArmParams | None = None, payload: float = 0.0,
         m.actuator_biasprm[a, BIAS["P_vapour"]] = params.P_vapour
         m.actuator_biasprm[a, BIAS["dP_laminar"]] = params.dP_laminar
         m.actuator_biasprm[a, BIAS["u_max"]] = params.u_max
+        m.actuator_biasprm[a, BIAS["coulomb"]] = coulomb[k]
+        m.actuator_biasprm[a, BIAS["coulomb_velocity"]] = params.coulomb_velocity
         m.actuator_biasprm[a, BIAS["tag"]] = TAG
         m.actuator_ctrlrange[a] = (-params.u_max, params.u_max)
         m.actuator_actrange[a] = (params.P_vapour, 1e9)
-    if params.coulomb_friction is not None:
-        m.tendon_frictionloss[ids.tendons] = params.coulomb_friction
     if params.viscous_friction is not None:
         m.tendon_damping[ids.tendons] = params.viscous_friction
     set_payload(m, payload)
@@ -123,9 +129,15 @@ def set_payload(m: mujoco.MjModel, payload: float) -> None:
     m.body_inertia[pid] = 0.0
 
 
+def coulomb_friction(m: mujoco.MjModel, ids: ModelIds | None = None) -> np.ndarray:
+    """Coulomb seal friction level of each cylinder [N] as applied by the plant."""
+    ids = ModelIds(m) if ids is None else ids
+    return m.actuator_biasprm[ids.actuators, BIAS["coulomb"]].copy()
+
+
 def packed_params(m: mujoco.MjModel, ids: ModelIds | None = None) -> np.ndarray:
     """(3, N_PRM) packed hydraulic parameters as stored in a compiled model."""
     ids = ModelIds(m) if ids is None else ids
     dyn = m.actuator_dynprm[ids.actuators, :10]
-    bias = m.actuator_biasprm[ids.actuators, 2:5]
+    bias = m.actuator_biasprm[ids.actuators, 2:7]
     return np.ascontiguousarray(np.hstack([dyn, bias]))

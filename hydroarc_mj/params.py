@@ -19,11 +19,14 @@ N_JOINTS = 3
 JOINT_NAMES = ("swing", "boom", "stick")
 
 _PER_CYLINDER = ("A1", "A2", "Vh1", "Vh2", "kq1", "kq2")
-_POSITIVE_SCALARS = ("beta_e", "u_max", "dP_laminar", "stroke_margin")
+_POSITIVE_SCALARS = ("beta_e", "u_max", "dP_laminar", "stroke_margin", "coulomb_velocity")
 
 
 def _as_triplet(name: str, value) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"ArmParams.{name} must be {N_JOINTS} numbers (swing, boom, stick); got {value!r}") from None
     if arr.shape == ():
         arr = np.full(N_JOINTS, float(arr))
     if arr.shape != (N_JOINTS,):
@@ -40,7 +43,8 @@ class ArmParams:
 
     Per-cylinder fields are arrays of 3, ordered (swing, boom, stick). ``coulomb_friction`` [N] and
     ``viscous_friction`` [N s/m] default to ``None``, meaning "as in the MJCF" (tendon
-    ``frictionloss`` and ``damping``); give 3 values to override them.
+    ``frictionloss`` and ``damping``); give 3 values to override them. The Coulomb level is applied
+    as a smooth law Fc tanh(xd / coulomb_velocity) (see ``hydraulics.seal_friction``).
     """
 
     A1: np.ndarray
@@ -56,6 +60,7 @@ class ArmParams:
     P_vapour: float
     dP_laminar: float
     stroke_margin: float
+    coulomb_velocity: float
     coulomb_friction: np.ndarray | None = None
     viscous_friction: np.ndarray | None = None
 
@@ -65,7 +70,7 @@ class ArmParams:
             if np.any(arr <= 0):
                 raise ValueError(f"ArmParams.{name} must be > 0 for every cylinder; got {arr.tolist()}")
             object.__setattr__(self, name, arr)
-        for name in ("Ps", "Pr", "beta_e", "u_max", "P_vapour", "dP_laminar", "stroke_margin"):
+        for name in ("Ps", "Pr", "beta_e", "u_max", "P_vapour", "dP_laminar", "stroke_margin", "coulomb_velocity"):
             value = getattr(self, name)
             try:
                 value = float(value)

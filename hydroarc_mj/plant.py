@@ -116,6 +116,9 @@ class HydraulicArm:
         d = self.data
         d.ctrl[self.ids.actuators] = u
         mujoco.mj_step(self.model, d, int(n))
+        # mj_step evaluates the sensors before it integrates; recompute the position and velocity stages
+        # so that sensordata (q, qd, L, Ld) is at the same time as the pressures in d.act.
+        mujoco.mj_step1(self.model, d)
         self._check_finite()
 
     def _check_finite(self) -> None:
@@ -163,13 +166,15 @@ class HydraulicArm:
         return self.data.actuator_force[self.ids.actuators].copy()
 
     def get_state(self) -> np.ndarray:
-        """Full physics state (time, qpos, qvel, act = pressures) for exact save/restore."""
-        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        """Everything a step depends on, for exact save/restore: time, qpos, qvel, act = pressures,
+        the inputs (ctrl, qfrc_applied) and the constraint solver's warm start (with Coulomb friction
+        active, restoring without it replays only to ~1e-9)."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
         out = np.empty(mujoco.mj_stateSize(self.model, spec))
         mujoco.mj_getState(self.model, self.data, out, spec)
         return out
 
     def set_state(self, state) -> None:
-        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
         mujoco.mj_setState(self.model, self.data, np.asarray(state, dtype=float), spec)
         mujoco.mj_forward(self.model, self.data)

@@ -38,6 +38,8 @@ JOINT_COLORS = {"swing": (31, 119, 180), "boom": (255, 127, 14), "stick": (44, 1
 DESIRED_COLOR = (120, 120, 120)
 BARREL_COLOR = (70, 80, 160)
 ROD_COLOR = (200, 200, 210)
+PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
+           (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))   # matplotlib's tab10
 
 # entity paths (tests and the blueprint use these)
 WORLD = "world"
@@ -46,24 +48,27 @@ TIP = f"{WORLD}/tip"
 PLOTS = "plots"
 
 
-def entity_q(joint: str, which: str) -> str:
-    return f"{PLOTS}/q/{joint}/{which}"
+# Scalar series sharing a plot share an entity (one instance per series): one row id and time per
+# sample instead of one per series, which nearly halves the file (4.4 -> 2.4 MB for a full overparam run).
+# Instance order is given next to each path.
+ERROR = f"{PLOTS}/error"          # e = q - q_d [rad], instances JOINT_NAMES
+VALVE = f"{PLOTS}/valve"          # u [V], instances JOINT_NAMES
+THETA_OTHER = f"{PLOTS}/estimates"   # estimates without a known true value, instances in theta order
 
 
-def entity_error(joint: str) -> str:
-    return f"{PLOTS}/error/{joint}"
+def entity_q(joint: str) -> str:
+    """q, q_d [rad] (and q measured in a noisy case) of one joint."""
+    return f"{PLOTS}/q/{joint}"
 
 
-def entity_pressure(joint: str, chamber: str) -> str:
-    return f"{PLOTS}/pressure/{joint}/{chamber}"
+def entity_pressure(joint: str) -> str:
+    """P1, P2 [MPa] of one joint's cylinder."""
+    return f"{PLOTS}/pressure/{joint}"
 
 
-def entity_valve(joint: str) -> str:
-    return f"{PLOTS}/valve/{joint}"
-
-
-def entity_theta(name: str, which: str) -> str:
-    return f"{PLOTS}/theta/{_safe(name)}/{which}"
+def entity_theta(name: str) -> str:
+    """estimate, true value of a parameter whose true value is known."""
+    return f"{PLOTS}/theta/{_safe(name)}"
 
 
 def _safe(name: str) -> str:
@@ -150,10 +155,16 @@ def _geom_shape(model: mujoco.MjModel, g: int):
     return None
 
 
-def _send_scalars(rec: rr.RecordingStream, path: str, times: rr.TimeColumn, values, name: str, color,
-                  width: float = 1.5) -> None:
-    rec.log(path, rr.SeriesLines(colors=[color], names=[name], widths=[width]), static=True)
-    rec.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
+def _send_scalars(rec: rr.RecordingStream, path: str, times: rr.TimeColumn, values, names, colors,
+                  widths=None) -> None:
+    """values (T, k): k series on one entity, styled by a static SeriesLines."""
+    values = np.asarray(values, dtype=float)
+    values = values[:, None] if values.ndim == 1 else values
+    k = values.shape[1]
+    widths = [1.5] * k if widths is None else list(widths)
+    rec.log(path, rr.SeriesLines(colors=list(colors), names=list(names), widths=widths), static=True)
+    rec.send_columns(path, indexes=[times],
+                     columns=rr.Scalars.columns(scalars=values.ravel()).partition([k] * values.shape[0]))
 
 
 def _log_arm(rec: rr.RecordingStream, model: mujoco.MjModel, q: np.ndarray, q_des: np.ndarray,
@@ -203,56 +214,48 @@ def _log_arm(rec: rr.RecordingStream, model: mujoco.MjModel, q: np.ndarray, q_de
 def _log_series(rec: rr.RecordingStream, result) -> None:
     t = np.asarray(result.t, dtype=float)
     times = rr.TimeColumn(TIMELINE, duration=t)
-    e = result.q - result.q_des
+    joint_colors = [JOINT_COLORS[j] for j in JOINT_NAMES]
+    _send_scalars(rec, ERROR, times, result.q - result.q_des, [f"{j} e [rad]" for j in JOINT_NAMES], joint_colors)
+    _send_scalars(rec, VALVE, times, result.u, [f"{j} u [V]" for j in JOINT_NAMES], joint_colors)
     noisy = result.q_meas is not None and not np.allclose(result.q_meas, result.q, equal_nan=True)
     for j, joint in enumerate(JOINT_NAMES):
-        color = JOINT_COLORS[joint]
-        _send_scalars(rec, entity_q(joint, "actual"), times, result.q[:, j], f"{joint} q [rad]", color)
-        _send_scalars(rec, entity_q(joint, "desired"), times, result.q_des[:, j], f"{joint} q_d [rad]",
-                      DESIRED_COLOR, width=1.0)
-        if noisy:
-            _send_scalars(rec, entity_q(joint, "measured"), times, result.q_meas[:, j],
-                          f"{joint} q measured [rad]", (180, 180, 60), width=0.8)
-        _send_scalars(rec, entity_error(joint), times, e[:, j], f"{joint} e [rad]", color)
-        _send_scalars(rec, entity_valve(joint), times, result.u[:, j], f"{joint} u [V]", color)
-        _send_scalars(rec, entity_pressure(joint, "P1"), times, result.P1[:, j] / PA_PER_MPA,
-                      f"{joint} P1 [MPa]", (214, 39, 40))
-        _send_scalars(rec, entity_pressure(joint, "P2"), times, result.P2[:, j] / PA_PER_MPA,
-                      f"{joint} P2 [MPa]", (31, 119, 180))
+        cols = [result.q[:, j], result.q_des[:, j]] + ([result.q_meas[:, j]] if noisy else [])
+        names = [f"{joint} q [rad]", f"{joint} q_d [rad]", f"{joint} q measured [rad]"][:len(cols)]
+        colors = [JOINT_COLORS[joint], DESIRED_COLOR, (180, 180, 60)][:len(cols)]
+        _send_scalars(rec, entity_q(joint), times, np.column_stack(cols), names, colors, [1.5, 1.0, 0.8][:len(cols)])
+        _send_scalars(rec, entity_pressure(joint), times,
+                      np.column_stack([result.P1[:, j], result.P2[:, j]]) / PA_PER_MPA,
+                      [f"{joint} P1 [MPa]", f"{joint} P2 [MPa]"], [(214, 39, 40), (31, 119, 180)])
     theta_true = dict(getattr(result, "theta_true", {}) or {})
-    for i, name in enumerate(result.theta_names):
-        _send_scalars(rec, entity_theta(name, "estimate"), times, result.theta_hat[:, i], f"{name} estimate",
-                      (148, 103, 189))
-        if name in theta_true and t.size:
-            # a constant: two points draw the line over the whole run
-            ends = rr.TimeColumn(TIMELINE, duration=[t[0], t[-1]])
-            rec.log(entity_theta(name, "true"), rr.SeriesLines(colors=[(0, 0, 0)], names=[f"{name} true"],
-                                                               widths=[1.0]), static=True)
-            rec.send_columns(entity_theta(name, "true"), indexes=[ends],
-                             columns=rr.Scalars.columns(scalars=[theta_true[name]] * 2))
+    names = list(result.theta_names)
+    other = [i for i, n in enumerate(names) if n not in theta_true]
+    for i, name in enumerate(names):
+        if name in theta_true:
+            _send_scalars(rec, entity_theta(name), times,
+                          np.column_stack([result.theta_hat[:, i], np.full(t.size, float(theta_true[name]))]),
+                          [f"{name} estimate", f"{name} true"], [(148, 103, 189), (0, 0, 0)], [1.5, 1.0])
+    if other:
+        palette = [PALETTE[k % len(PALETTE)] for k in range(len(other))]
+        _send_scalars(rec, THETA_OTHER, times, result.theta_hat[:, other], [f"{names[i]} estimate" for i in other],
+                      palette)
 
 
 def default_blueprint(theta_names=(), theta_true=None) -> rrb.Blueprint:
     """3D arm on the left; tabs of plots on the right (error and valve first)."""
     theta_true = theta_true or {}
-    per_joint = lambda prefix, unit: [rrb.TimeSeriesView(origin=f"{PLOTS}/{prefix}/{j}", name=f"{j} {unit}")
-                                      for j in JOINT_NAMES]
     tabs = [
-        rrb.Vertical(rrb.TimeSeriesView(origin=f"{PLOTS}/error", name="tracking error e = q - q_d [rad]"),
-                     rrb.TimeSeriesView(origin=f"{PLOTS}/valve", name="valve command u [V]"),
-                     name="error, valve"),
-        rrb.Vertical(*per_joint("q", "q, q_d [rad]"), name="joints"),
-        rrb.Vertical(*per_joint("pressure", "P1, P2 [MPa]"), name="pressures"),
+        rrb.Vertical(rrb.TimeSeriesView(origin=ERROR, name="tracking error e = q - q_d [rad]"),
+                     rrb.TimeSeriesView(origin=VALVE, name="valve command u [V]"), name="error, valve"),
+        rrb.Vertical(*[rrb.TimeSeriesView(origin=entity_q(j), name=f"{j}: q, q_d [rad]") for j in JOINT_NAMES],
+                     name="joints"),
+        rrb.Vertical(*[rrb.TimeSeriesView(origin=entity_pressure(j), name=f"{j}: P1, P2 [MPa]")
+                       for j in JOINT_NAMES], name="pressures"),
     ]
     if theta_names:
-        known = [n for n in theta_names if n in theta_true]
-        views = [rrb.TimeSeriesView(origin=f"{PLOTS}/theta/{_safe(n)}", name=f"{n}: estimate vs true")
-                 for n in known]
-        others = [n for n in theta_names if n not in theta_true]
-        if others:
-            views.append(rrb.TimeSeriesView(
-                origin=f"{PLOTS}/theta", name="other estimates",
-                contents=[f"{PLOTS}/theta/{_safe(n)}/**" for n in others]))
+        views = [rrb.TimeSeriesView(origin=entity_theta(n), name=f"{n}: estimate vs true")
+                 for n in theta_names if n in theta_true]
+        if any(n not in theta_true for n in theta_names):
+            views.append(rrb.TimeSeriesView(origin=THETA_OTHER, name="other estimates"))
         tabs.append(rrb.Vertical(*views, name="estimates"))
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Spatial3DView(origin=WORLD, name="arm"), rrb.Tabs(*tabs), column_shares=[1, 1]),

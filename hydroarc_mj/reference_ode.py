@@ -2,7 +2,7 @@
 
 State y = [q (3), qd (3), P1 (3), P2 (3)]:
 
-    M(q) qdd = dx/dq (A1 P1 - A2 P2) - C(q, qd) qd - G(q) - b (dx/dq)^2 qd + T
+    M(q) qdd = dx/dq (A1 P1 - A2 P2 - Fc tanh(dx/dq qd / v_c)) - C(q, qd) qd - G(q) - b (dx/dq)^2 qd + T
     (dP1, dP2) = hydraulics.pressure_rates(u(t), P1, P2, x(q), dx/dq qd, ...)
 
 M, C, G and x(q) come from the analytic model (:class:`~hydroarc_mj.dynamics.ArmDynamics`), not
@@ -11,10 +11,10 @@ MuJoCo callback (one implementation of eq. 5). ``b`` is the tendon ``damping`` o
 a tendon force -b dL/dt maps to the joint as -b (dx/dq)^2 qd because each cylinder length depends
 on its own joint only (diagonal dx/dq).
 
-What the ODE does not model, so a cross-check must avoid it: Coulomb seal friction (MuJoCo's tendon
-``frictionloss`` is a constraint-solver force, not a smooth function of the state; the ODE refuses a
-model with nonzero frictionloss), joint and cylinder end stops (constraints as well), and the
-actuator range clamp on the pressures (the cavitation floor inside ``pressure_rates`` is modelled).
+The Coulomb seal friction is the same smooth law as in the plant (``hydraulics.seal_friction``).
+What the ODE does not model, so a cross-check must avoid it: joint and cylinder end stops (MuJoCo
+constraints), and the actuator range clamp on the pressures (the cavitation floor inside
+``pressure_rates`` is modelled).
 
 The valve command is a function of time. The MuJoCo plant holds ``u(t_k)`` over plant step k; the
 ODE integrates with ``u(t)`` itself, restarting the integrator at every breakpoint of the command
@@ -30,7 +30,7 @@ from numba import njit
 from scipy.integrate import solve_ivp
 
 from .dynamics import ArmDynamics, coriolis_terms, cylinder_geometry, gravity_terms, mass_matrix_terms
-from .hydraulics import pressure_rates_packed
+from .hydraulics import pressure_rates_packed, seal_friction
 from .model import ModelIds, build_model, packed_params
 from .params import ArmParams, default_params
 from .plant import holding_pressures
@@ -107,7 +107,8 @@ def arm_rhs(y, u, chain, m_L, prm, damping, torque, out):
     tau = torque - (C @ qd) - (Gc + GL * m_L)
     for i in range(3):
         a = dx[i, i]
-        tau[i] += a * (prm[i, 0] * P1[i] - prm[i, 1] * P2[i]) - damping[i] * a * a * qd[i]
+        tau[i] += (a * (prm[i, 0] * P1[i] - prm[i, 1] * P2[i] - seal_friction(a * qd[i], prm[i, 13], prm[i, 14]))
+                   - damping[i] * a * a * qd[i])
         dP1, dP2 = pressure_rates_packed(prm[i], u[i], P1[i], P2[i], x[i] + prm[i, 9], a * qd[i])
         out[6 + i] = dP1
         out[9 + i] = dP2
@@ -122,10 +123,6 @@ class ReferenceArm:
         self.params = default_params() if params is None else params
         m = build_model(self.params, payload=payload)
         ids = ModelIds(m)
-        coulomb = m.tendon_frictionloss[ids.tendons]
-        if np.any(coulomb != 0):
-            raise ValueError(f"ArmParams.coulomb_friction must be (0, 0, 0) for the reference ODE (Coulomb "
-                             f"friction is a MuJoCo constraint a smooth ODE cannot reproduce); got {coulomb.tolist()}")
         self.payload = float(payload)
         self.dynamics = ArmDynamics(m, self.params)
         self.prm = packed_params(m, ids)
@@ -162,8 +159,10 @@ class ReferenceArm:
                  method: str = "DOP853", rtol: float = 1e-10, atol=None) -> ReferenceSolution:
         """Integrate from rest (or the given state) at t = 0 to t_end under the valve command u(t).
 
-        ``command(t)`` returns 3 volts. The integrator restarts at ``breakpoints`` (default: the
-        command's own ``breakpoints`` attribute, if any) so that jumps and kinks in u are resolved.
+        ``command(t)`` returns 3 volts; a :class:`PiecewiseLinearCommand` is evaluated inside the
+        compiled right-hand side, any other callable from Python at every evaluation. The integrator
+        restarts at ``breakpoints`` (default: the command's own ``breakpoints`` attribute, if any) so
+        that jumps and kinks in u are resolved.
         ``atol`` defaults to 1e-10 of each state's scale (rad, rad/s, Ps).
         """
         t_end = float(t_end)
@@ -183,13 +182,20 @@ class ReferenceArm:
         chain, m_L, prm, damp, torque = self.dynamics.chain, self.payload, self.prm, self.damping, self.torque
 
         for a, b in zip(edges[:-1], edges[1:]):
-            # u's right limit at a: a jump at a acts from a on, as in the plant's step k = a / h.
-            u_a, slope = _command_piece(command, a, b)
+            if hasattr(command, "segment"):
+                # linear on the piece: evaluate u inside the compiled RHS, no Python call per step.
+                # The right limit at a: a jump at a acts from a on, as in the plant's step k = a / h.
+                u_a, slope = (np.asarray(v, dtype=float) for v in command.segment(a))
 
-            def fun(t, yy, u_a=u_a, slope=slope, a=a):
-                dy = np.empty(12)
-                arm_rhs(yy, u_a + slope * (t - a), chain, m_L, prm, damp, torque, dy)
-                return dy
+                def fun(t, yy, u_a=u_a, slope=slope, a=a):
+                    dy = np.empty(12)
+                    arm_rhs(np.ascontiguousarray(yy), u_a + slope * (t - a), chain, m_L, prm, damp, torque, dy)
+                    return dy
+            else:
+                def fun(t, yy):
+                    dy = np.empty(12)
+                    arm_rhs(np.ascontiguousarray(yy), np.asarray(command(t), dtype=float), chain, m_L, prm, damp, torque, dy)
+                    return dy
 
             last = b == edges[-1]
             sel = (t_eval >= a) & ((t_eval <= b) if last else (t_eval < b))
@@ -204,20 +210,6 @@ class ReferenceArm:
         return ReferenceSolution(t_eval, out[:, 0:3], out[:, 3:6], out[:, 6:9], out[:, 9:12], x, nfev)
 
 
-def _command_piece(command, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
-    """u at a (right limit) and its slope over (a, b): exact for a piecewise-linear command.
-
-    A general callable is taken as linear over the piece from its values just after a and at b;
-    give breakpoints fine enough for that to hold (or a :class:`PiecewiseLinearCommand`).
-    """
-    if hasattr(command, "segment"):
-        u_a, slope = command.segment(a)
-        return np.asarray(u_a, dtype=float), np.asarray(slope, dtype=float)
-    u_a = np.asarray(command(a), dtype=float)
-    u_b = np.asarray(command(b - _TIME_SNAP * 10), dtype=float)
-    return u_a, (u_b - u_a) / (b - a)
-
-
 def simulate_reference(params: ArmParams | None, payload: float, q0, command, t_end: float, t_eval=None,
                        **options) -> ReferenceSolution:
     """One call: build the ODE for (params, payload) and integrate it (see :meth:`ReferenceArm.simulate`)."""
@@ -225,10 +217,11 @@ def simulate_reference(params: ArmParams | None, payload: float, q0, command, t_
     return ReferenceArm(params, payload, joint_torque).simulate(q0, command, t_end, t_eval, **options)
 
 
-def plant_open_loop(arm, q0, command, t_eval) -> ReferenceSolution:
+def plant_open_loop(arm, q0, command, t_eval, joint_torque=(0.0, 0.0, 0.0)) -> ReferenceSolution:
     """Drive a :class:`~hydroarc_mj.plant.HydraulicArm` open loop: u(t_k) held over plant step k.
 
-    ``t_eval`` must be multiples of the plant step. Returns the same arrays as the ODE, read from
+    ``joint_torque`` [N m] goes into ``qfrc_applied`` (the ODE's T). ``t_eval`` must be multiples of
+    the plant step. Returns the same arrays as the ODE, read from
     MuJoCo's state (qpos, qvel, act) at each time: after ``mj_step`` the position and velocity
     sensors still describe the state at the start of the last step, one step behind the pressures.
     """
@@ -239,6 +232,7 @@ def plant_open_loop(arm, q0, command, t_eval) -> ReferenceSolution:
         raise ValueError(f"t_eval must be increasing multiples of the plant step {h} s")
     arm.reset(q=q0)
     d, ids = arm.data, arm.ids
+    d.qfrc_applied[ids.dof] = np.asarray(joint_torque, dtype=float)
     out = np.empty((t_eval.size, 12))
     k = 0
     for j, k_target in enumerate(k_eval):
@@ -280,14 +274,14 @@ class CrosscheckErrors(NamedTuple):
 def crosscheck(timesteps=(2.5e-4, 1.25e-4, 6.25e-5), params: ArmParams | None = None):
     """MuJoCo plant vs the ODE, open loop under :func:`crosscheck_command`, for each plant step.
 
-    Runs without Coulomb friction (the ODE cannot model it); the tendon damping is kept. Returns
+    Runs with the default cylinder friction (smooth Coulomb law and tendon damping). Returns
     (reference solution, [CrosscheckErrors per step]).
     """
     import time
 
     from .plant import HydraulicArm
 
-    params = (default_params() if params is None else params).replace(coulomb_friction=(0.0, 0.0, 0.0))
+    params = default_params() if params is None else params
     command = crosscheck_command()
     t_eval = np.arange(0.0, CROSSCHECK_T_END + 0.5 * CROSSCHECK_DT, CROSSCHECK_DT)
     ref = ReferenceArm(params, CROSSCHECK_PAYLOAD).simulate(CROSSCHECK_Q0, command, CROSSCHECK_T_END, t_eval)

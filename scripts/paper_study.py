@@ -162,7 +162,11 @@ def write_summary(out: Path, metrics: dict, findings: list, info: dict) -> list[
     for f in findings:
         md.append(f"- **{'reproduced' if f['reproduced'] else 'NOT reproduced'}** ({f['case']}) {f['claim']}.  ")
         md.append(f"  {_finding_numbers(f)}")
-    md += ["", "## Files", ""] + [f"- {p}" for p in info["files"]] + [""]
+    per_run = [f for f in info["files"] if f.endswith((".npz", ".rrd")) or (f.endswith(".json") and "-" in f)]
+    md += ["", "## Files", "",
+           f"- per run: `<case>-<controller>.npz` (arrays), `.json` (metrics), `.rrd` (rerun recording: "
+           f"`rerun <case>-<controller>.rrd`); {len(per_run)} files",
+           ] + [f"- {f}" for f in info["files"] if f not in per_run] + [""]
     md_path = out / "summary.md"
     md_path.write_text("\n".join(md))
 
@@ -213,7 +217,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=positive_float, default=None,
                    help="simulated time per run [s] (default: the whole reference motion)")
     p.add_argument("--seed", type=int, default=0, help="seed of the measurement noise")
-    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, help="worker processes (default: cores)")
+    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
+                   help="worker processes (default: cores); 1 runs everything in this process")
     p.add_argument("--overwrite", action="store_true", help="clear the study's files in a non-empty --out first")
     p.add_argument("--no-record", action="store_true", help="skip the rerun recordings")
     return p
@@ -236,17 +241,24 @@ def main(argv=None) -> int:
     tasks = [(case, ctrl) for case in cases for ctrl in ctrls]
     t0 = time.perf_counter()
     done = {}
-    # spawn: fresh interpreters, no state (callbacks, threads) inherited from this process
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=min(args.jobs, len(tasks)), mp_context=ctx) as pool:
-        futures = [pool.submit(run_one, case, ctrl, args.duration, args.seed, str(out), not args.no_record)
-                   for case, ctrl in tasks]
-        with tqdm(total=len(futures), desc="paper study", unit="run") as bar:
-            for fut in cf.as_completed(futures):
-                r = fut.result()
-                done[(r["case"], r["controller"])] = r
-                bar.set_postfix_str(f"{r['case']}-{r['controller']}")
-                bar.update()
+    jobs = min(args.jobs, len(tasks))
+    run_args = (args.duration, args.seed, str(out), not args.no_record)
+    with tqdm(total=len(tasks), desc="paper study", unit="run") as bar:
+        def finished(r):
+            done[(r["case"], r["controller"])] = r
+            bar.set_postfix_str(f"{r['case']}-{r['controller']}")
+            bar.update()
+
+        if jobs == 1:   # in this process: no start-up cost, and controllers registered at run time work
+            for case, ctrl in tasks:
+                finished(run_one(case, ctrl, *run_args))
+        else:
+            # spawn: fresh interpreters, no state (callbacks, threads) inherited from this process
+            ctx = multiprocessing.get_context("spawn")
+            with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+                futures = [pool.submit(run_one, case, ctrl, *run_args) for case, ctrl in tasks]
+                for fut in cf.as_completed(futures):
+                    finished(fut.result())
     run_wall = time.perf_counter() - t0
 
     metrics, runs, failures = {}, {}, []
@@ -266,7 +278,7 @@ def main(argv=None) -> int:
     rrds = sorted(out.glob("*.rrd"))
     info = {"date": datetime.datetime.now().isoformat(timespec="seconds"),
             "duration": "full reference motion" if args.duration is None else f"{args.duration} s",
-            "seed": args.seed, "jobs": min(args.jobs, len(tasks)), "cases": cases, "controllers": ctrls,
+            "seed": args.seed, "jobs": jobs, "cases": cases, "controllers": ctrls,
             "wall_time_s": wall, "runs_wall_time_s": run_wall,
             "recording_bytes": {p.name: p.stat().st_size for p in rrds},
             "files": sorted(p.name for p in study_files(out)) + ["summary.md", "summary.csv", "summary.json"]}

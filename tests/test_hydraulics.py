@@ -106,10 +106,9 @@ def test_plant_pressures_follow_eq5_step_by_step(make_arm, params):
               -2.0 + 4.0 * (np.sin(2 * np.pi * 0.9 * t) > 0)]
     log = {k: np.empty((n, 3)) for k in ("P1", "P2", "x", "xd", "P1_next", "P2_next")}
     for k in range(n):
-        log["P1"][k], log["P2"][k] = arm.P1, arm.P2
+        # the state the pressure rates of this step are computed at (sensors are current after a step)
+        log["P1"][k], log["P2"][k], log["x"][k], log["xd"][k] = arm.P1, arm.P2, arm.x, arm.xd
         arm.step(u[k])
-        # the tendon sensors were computed inside this step, at the state the pressure rates used
-        log["x"][k], log["xd"][k] = arm.x, arm.xd
         log["P1_next"][k], log["P2_next"][k] = arm.P1, arm.P2
     assert np.ptp(log["x"], axis=0).min() > 1e-3 and np.ptp(log["xd"], axis=0).min() > 1e-2
     dP1, dP2 = _eq5(u, log["P1"], log["P2"], log["x"], log["xd"], params)

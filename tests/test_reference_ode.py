@@ -61,7 +61,7 @@ def test_ode_tolerance_is_far_below_plant_error(errors, params):
     """The ODE's own error (rtol 1e-10 vs 1e-12) is negligible next to the finest plant error."""
     ref, rows = errors
     short = np.arange(0.0, 0.6 + 1e-9, 1e-3)
-    tight = ReferenceArm(params.replace(coulomb_friction=(0, 0, 0)), 20.0).simulate(
+    tight = ReferenceArm(params, 20.0).simulate(
         CROSSCHECK_Q0, crosscheck_command(), 0.6, short, rtol=1e-12)
     n = short.size
     amp = np.max(np.abs(ref.q - ref.q[0]), axis=0)
@@ -94,9 +94,16 @@ def test_tendon_damping_is_explicit_in_euler(params):
     assert np.max(np.abs(d.qvel - implicit)) > 1e-3
 
 
-def test_ode_refuses_coulomb_friction(params):
-    with pytest.raises(ValueError, match="coulomb_friction"):
-        ReferenceArm(params, 0.0)
+def test_crosscheck_includes_seal_friction(errors, params):
+    """The cross-check runs with the default Coulomb seal friction on (the same smooth law in both), and
+    leaving it out of the ODE moves the motion by far more than the plant's integration error."""
+    ref, rows = errors
+    assert np.all(params.coulomb_friction is None or np.asarray(params.coulomb_friction) > 0)
+    frictionless = ReferenceArm(params.replace(coulomb_friction=(0, 0, 0)), 20.0).simulate(
+        CROSSCHECK_Q0, crosscheck_command(), ref.t[-1], ref.t)
+    amp = np.max(np.abs(ref.q - ref.q[0]), axis=0)
+    # measured: leaving the friction out moves q by 0.77% of the motion, 7.2x the plant error at h
+    assert np.max(np.abs(frictionless.q - ref.q) / amp) > 5 * np.max(rows[0].q_rel)
 
 
 def test_command_is_right_continuous_at_a_jump():
@@ -108,3 +115,28 @@ def test_command_is_right_continuous_at_a_jump():
     np.testing.assert_allclose(u(5.0), [4, 2, 0])
     with pytest.raises(ValueError, match="non-decreasing"):
         PiecewiseLinearCommand([0.0, 1.0, 0.5], np.zeros((3, 3)))
+
+
+def test_joint_torque_and_callable_command(params, make_arm):
+    """A constant joint torque (MuJoCo qfrc_applied) and a plain callable command, 0.3 s: the same
+    first-order agreement. Measured q error 0.07-0.24% of the motion at h (1.4-4% if the plant
+    leaves the torque out), ratio h : h/2 = 2.000-2.004."""
+    from hydroarc_mj.reference_ode import plant_open_loop
+
+    p = params.replace(coulomb_friction=(0, 0, 0))
+    torque = (20.0, -60.0, 30.0)
+    q0 = (0.1, 0.2, -1.4)
+
+    def command(t):  # smooth: no breakpoints needed
+        return np.array([1.0 * np.sin(8 * t), 0.5, -1.0 + 2 * t])
+
+    t_eval = np.arange(0.0, 0.3 + 1e-9, 5e-3)
+    ref = ReferenceArm(p, 15.0, joint_torque=torque).simulate(q0, command, 0.3, t_eval)
+    amp = np.max(np.abs(ref.q - ref.q[0]), axis=0)
+    assert np.all(amp > 5e-3)
+    err = []
+    for h in (2.5e-4, 1.25e-4):
+        mj = plant_open_loop(make_arm(payload=15.0, params_=p, timestep=h), q0, command, t_eval, torque)
+        err.append(np.max(np.abs(mj.q - ref.q), axis=0) / amp)
+    assert np.all(err[0] < 5e-3), err[0]
+    assert np.all((err[0] / err[1] > 1.8) & (err[0] / err[1] < 2.2)), err[0] / err[1]

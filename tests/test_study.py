@@ -1,0 +1,167 @@
+"""Smoke tests of scripts/paper_study.py and scripts/run_scenario.py on short runs."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import controllers
+from controllers.base import Controller
+
+ROOT = Path(__file__).resolve().parent.parent
+STUDY = ROOT / "scripts" / "paper_study.py"
+SCENARIO = ROOT / "scripts" / "run_scenario.py"
+ENV = dict(os.environ, PYTHONPATH=str(ROOT), RERUN_ANALYTICS="0")
+
+
+def load_script(path: Path):
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def run_script(*args, timeout=240):
+    return subprocess.run([sys.executable, *map(str, args)], cwd=ROOT, env=ENV, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """independent + observer on case 1 for 0.6 s (long enough for an error after 0.5 s), 2 processes."""
+    out = tmp_path_factory.mktemp("study") / "results"
+    proc = run_script(STUDY, "--out", out, "--case", "no_load", "--controller", "independent", "observer",
+                      "--duration", "0.6", "--jobs", "2")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, proc
+
+
+def test_study_writes_every_file(study):
+    out, proc = study
+    names = {p.name for p in out.iterdir()}
+    for ctrl in ("independent", "observer"):
+        for ext in ("npz", "json", "rrd"):
+            assert f"no_load-{ctrl}.{ext}" in names
+    assert {"summary.md", "summary.csv", "summary.json"} <= names
+    assert {"fig2_desired_trajectories.png", "fig3_5_tracking_error_no_load.png",
+            "fig6_valve_swing_no_load.png"} <= names
+    assert not any("load-" in n and not n.startswith("no_load") for n in names), "only the selected case"
+    for png in out.glob("*.png"):
+        assert 5e3 < png.stat().st_size < 300e3, png.name
+    assert "observer ARC max|e| after 0.5 s" in proc.stdout
+
+
+def test_summary_matches_run_files(study):
+    out, _ = study
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["study"]["cases"] == ["no_load"]
+    assert summary["study"]["controllers"] == ["independent", "observer"]
+    for ctrl in ("independent", "observer"):
+        run = json.loads((out / f"no_load-{ctrl}.json").read_text())
+        assert summary["runs"]["no_load"][ctrl]["max_abs_e_after_0.5s"] == run["max_abs_e_after_0.5s"]
+        assert run["samples"] == 601
+        arrays = np.load(out / f"no_load-{ctrl}.npz")
+        assert np.max(np.abs(arrays["q"] - arrays["q_des"]), axis=0).tolist() == run["max_abs_e"]
+    # only the finding whose two runs were selected, with its numbers
+    (finding,) = summary["findings"]
+    assert finding["id"] == "no_load:observer_vs_independent"
+    ind = summary["runs"]["no_load"]["independent"]["max_abs_e_after_0.5s"]
+    obs = summary["runs"]["no_load"]["observer"]["max_abs_e_after_0.5s"]
+    factors = finding["measured"]["factor_independent_over_observer"]
+    assert list(factors.values()) == pytest.approx([a / b for a, b in zip(ind, obs)])
+    assert finding["reproduced"] == all(f >= 5 for f in factors.values())
+    rows = (out / "summary.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 2 * 3   # header, 2 runs x 3 joints
+    md = (out / "summary.md").read_text()
+    assert "## Findings of the paper" in md and "independent" in md and "observer" in md
+
+
+def test_refuses_non_empty_folder_and_overwrite_clears(study):
+    out, _ = study
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    proc = run_script(STUDY, "--out", out, "--case", "no_load", "--controller", "pid", "--duration", "0.05")
+    assert proc.returncode == 2
+    assert "not empty" in proc.stderr and "--overwrite" in proc.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before, "a refused study must not write"
+    # --overwrite clears the old study's files (not only those it rewrites), and leaves other files alone
+    (out / "notes.txt").write_text("mine")
+    proc = run_script(STUDY, "--out", out, "--case", "no_load", "--controller", "pid", "--duration", "0.05",
+                      "--overwrite", "--no-record", "--jobs", "1")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    names = {p.name for p in out.iterdir()}
+    assert "notes.txt" in names
+    assert "no_load-pid.npz" in names and "no_load-pid.rrd" not in names
+    assert not any(n.startswith(("no_load-observer", "no_load-independent")) for n in names)
+    assert json.loads((out / "summary.json").read_text())["findings"] == []
+
+
+class _Failing(Controller):
+    """mode 'nan': returns NaN after 0.1 s (a diverging controller); mode 'raise': raises."""
+
+    theta_names = ()
+
+    def __init__(self, nominal, reference, dt, mode):
+        super().__init__(nominal, reference, dt)
+        self.mode = mode
+        self.name = f"test_study_{mode}"
+
+    def reset(self, t, meas):
+        pass
+
+    def update(self, t, meas):
+        if t >= 0.1:
+            if self.mode == "raise":
+                raise RuntimeError("broken on purpose")
+            return np.full(3, np.nan)
+        return np.zeros(3)
+
+
+for _mode in ("nan", "raise"):
+    controllers.register(f"test_study_{_mode}")(
+        lambda nominal, reference, dt, _m=_mode, **kw: _Failing(nominal, reference, dt, _m))
+
+
+def test_divergence_and_errors_are_reported_not_raised(tmp_path, capsys):
+    study = load_script(STUDY)
+    rc = study.main(["--out", str(tmp_path), "--case", "no_load", "--controller", "test_study_nan",
+                     "test_study_raise", "--duration", "0.3", "--jobs", "1"])
+    assert rc == 1   # a run raised
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    diverged = summary["runs"]["no_load"]["test_study_nan"]
+    assert "invalid command" in diverged["diverged"] and diverged["samples"] == 100
+    failed = summary["runs"]["no_load"]["test_study_raise"]
+    assert failed["failed"] and "broken on purpose" in failed["diverged"]
+    md = (tmp_path / "summary.md").read_text()
+    assert "DIVERGED at 0.099 s" in md and "FAILED: RuntimeError: broken on purpose" in md
+    assert (tmp_path / "no_load-test_study_nan.rrd").exists()   # the partial run is still recorded
+    assert not (tmp_path / "no_load-test_study_raise.npz").exists()
+    assert "broken on purpose" in capsys.readouterr().err
+
+
+def test_bad_arguments(tmp_path):
+    study = load_script(STUDY)
+    for bad in (["--duration", "-1"], ["--jobs", "0"], ["--case", "moon"], ["--controller", "nope"]):
+        with pytest.raises(SystemExit) as exc:
+            study.main(["--out", str(tmp_path / "x"), *bad])
+        assert exc.value.code == 2
+    (tmp_path / "file").write_text("")
+    assert study.main(["--out", str(tmp_path / "file")]) == 2
+
+
+def test_run_scenario(tmp_path):
+    proc = run_script(SCENARIO, "--case", "load", "--controller", "pid", "--out", tmp_path, "--duration", "0.2",
+                      "--seed", "3", "--record")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    printed = json.loads(proc.stdout)
+    saved = json.loads((tmp_path / "load-pid.json").read_text())
+    assert printed == saved and saved["samples"] == 201
+    assert (tmp_path / "load-pid.npz").exists() and (tmp_path / "load-pid.rrd").exists()
+    proc = run_script(SCENARIO, "--case", "heavy", "--controller", "pid", "--out", tmp_path)
+    assert proc.returncode == 2 and "invalid choice: 'heavy'" in proc.stderr
