@@ -15,6 +15,15 @@ MJCF_DIR = Path(__file__).resolve().parent.parent / "mjcf"
 ARM_XML = MJCF_DIR / "arm.xml"
 SCENE_XML = MJCF_DIR / "scene.xml"
 
+def _mjcf_timestep(path: Path) -> float:
+    import xml.etree.ElementTree as ET
+
+    return float(ET.parse(path).getroot().find("option").get("timestep"))
+
+
+#: the plant step of the MJCF (the one source of it)
+DEFAULT_TIMESTEP = _mjcf_timestep(ARM_XML)
+
 CYLINDER_NAMES = tuple(f"{j}_cyl" for j in JOINT_NAMES)
 PAYLOAD_BODY = "payload"
 MAX_PAYLOAD = 1000.0  # [kg]; far above the arm's capacity, only guards against typos

@@ -271,7 +271,7 @@ class CrosscheckErrors(NamedTuple):
     wall_s: float        # wall time of the MuJoCo run
 
 
-def crosscheck(timesteps=(2.5e-4, 1.25e-4, 6.25e-5), params: ArmParams | None = None):
+def crosscheck(timesteps=None, params: ArmParams | None = None):
     """MuJoCo plant vs the ODE, open loop under :func:`crosscheck_command`, for each plant step.
 
     Runs with the default cylinder friction (smooth Coulomb law and tendon damping). Returns
@@ -279,7 +279,10 @@ def crosscheck(timesteps=(2.5e-4, 1.25e-4, 6.25e-5), params: ArmParams | None = 
     """
     import time
 
+    from .model import DEFAULT_TIMESTEP
     from .plant import HydraulicArm
+
+    timesteps = (DEFAULT_TIMESTEP, DEFAULT_TIMESTEP / 2, DEFAULT_TIMESTEP / 4) if timesteps is None else timesteps
 
     params = default_params() if params is None else params
     command = crosscheck_command()

@@ -16,14 +16,14 @@ import mujoco
 import numpy as np
 
 from .cases import Case, get_case
-from .model import build_model
+from .model import DEFAULT_TIMESTEP, build_model
 from .dynamics import ArmDynamics
 from .params import ArmParams, JOINT_NAMES, default_params
 from .plant import HydraulicArm, SimulationDiverged
 from .trajectory import ReferenceMotion, reference_eval
 
 CONTROL_DT = 1e-3      # controller period [s] (1 kHz)
-PLANT_DT = 2.5e-4      # plant step [s]: 4 plant steps per controller sample (see README, "time step")
+PLANT_DT = DEFAULT_TIMESTEP  # plant step [s] of mjcf/arm.xml: 8 plant steps per controller sample
 SETTLE_TIME = 0.5      # metrics "after the first 0.5 s"
 
 

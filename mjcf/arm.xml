@@ -13,7 +13,11 @@
 <mujoco model="hydroarc_arm">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
 
-  <option timestep="0.00025" integrator="Euler" gravity="0 0 -9.81">
+  <!-- Plant step 0.125 ms (8 steps per 1 kHz controller sample): halving it changes every tracking-error
+       metric of the study by less than 5% (at 0.25 ms some changed by 6%; README, "Time step"). Euler: the
+       cylinder force uses the next-step pressures (hydroarc_mj/callbacks.py), which keeps the hydraulic
+       spring from gaining energy. -->
+  <option timestep="0.000125" integrator="Euler" gravity="0 0 -9.81">
     <!-- No contacts are modelled: the arm has no self-collision and the floor is visual.
          autoreset off: a diverging run must stop with its state, not restart silently. -->
     <flag contact="disable" autoreset="disable"/>

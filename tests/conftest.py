@@ -37,3 +37,26 @@ def make_arm(params):
         return HydraulicArm(payload=payload, params=p, timestep=timestep)
 
     return make
+
+
+STUDY_CASES = ("no_load", "load", "noise")
+STUDY_CONTROLLERS = ("independent", "observer", "overparam", "pid")
+
+
+def _study_run(job):
+    from hydroarc_mj.simulation import run_case
+
+    case, controller = job
+    return run_case(case, controller)
+
+
+@pytest.fixture(scope="session")
+def study_runs():
+    """The paper study's 12 closed-loop runs (every controller on every case), once per test session,
+    two at a time. ``study_runs[case, controller]`` -> RunResult."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    jobs = [(c, k) for c in STUDY_CASES for k in STUDY_CONTROLLERS]
+    with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
+        return dict(zip(jobs, pool.map(_study_run, jobs)))

@@ -99,7 +99,7 @@ def _eq5(u, P1, P2, x, xd, p):
 def test_plant_pressures_follow_eq5_step_by_step(make_arm, params):
     """Euler: P_{k+1} - P_k = h rhs(u_k, P_k, x_k, xd_k) to rounding (measured max 2.3e-10 Pa, one ulp of 6 MPa)."""
     arm = make_arm(payload=25.0)
-    n = 2000
+    n = int(round(0.5 / arm.timestep))  # 0.5 s of plant steps
     t = np.arange(n) * arm.timestep
     # both signs, several amplitudes, and beyond saturation on the swing
     u = np.c_[12.0 * np.sin(2 * np.pi * 1.3 * t), 3.0 * np.sin(2 * np.pi * 2.1 * t + 1.0),

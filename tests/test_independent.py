@@ -23,8 +23,8 @@ MARGIN = 1.5
 
 
 @pytest.fixture(scope="module")
-def runs():
-    return {c: run_case(c, "independent") for c in CASES}
+def runs(study_runs):
+    return {c: study_runs[c, "independent"] for c in CASES}
 
 
 @pytest.fixture(scope="module")

@@ -22,8 +22,8 @@ MARGIN = 1.5
 
 
 @pytest.fixture(scope="module")
-def runs():
-    return {c: run_case(c, "pid") for c in CASES}
+def runs(study_runs):
+    return {c: study_runs[c, "pid"] for c in CASES}
 
 
 @pytest.mark.parametrize("case", CASES)

@@ -1,0 +1,160 @@
+"""Closed-loop tracking of the coordinated ARCs and the paper's findings, from the study's real runs.
+
+Every bound below is 1.4x a value measured with the default gains (plant step 0.125 ms, controller
+1 kHz); the measured numbers stand next to the bounds. Where a finding of the paper does not reproduce,
+the test asserts what was measured (README, "Findings"), so that a change either way is noticed.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from controllers import make_controller
+from hydroarc_mj.cases import CASES
+from hydroarc_mj.findings import paper_findings
+from hydroarc_mj.simulation import nominal_model, run_case, simulate
+from hydroarc_mj.trajectory import ReferenceMotion
+
+MARGIN = 1.4
+LATE, RMS = "max_abs_e_after_0.5s", "rms_e"
+# measured max |e| after 0.5 s and RMS e [rad] (swing, boom, stick)
+MEASURED = {
+    ("no_load", "observer"): ((1.36e-4, 1.72e-4, 1.36e-4), (2.65e-5, 3.23e-5, 3.50e-5)),
+    ("load", "observer"): ((1.56e-4, 8.04e-4, 3.30e-4), (3.11e-5, 4.20e-4, 2.16e-4)),
+    ("noise", "observer"): ((2.48e-4, 2.85e-4, 2.71e-4), (3.93e-5, 4.35e-5, 4.77e-5)),
+    ("no_load", "overparam"): ((6.30e-5, 1.04e-4, 1.21e-4), (1.19e-5, 1.75e-5, 3.14e-5)),
+    ("load", "overparam"): ((4.27e-4, 4.64e-4, 1.13e-3), (1.09e-4, 1.41e-4, 3.19e-4)),
+    ("noise", "overparam"): ((1.35e-4, 1.65e-4, 1.73e-4), (3.80e-5, 4.03e-5, 4.60e-5)),
+}
+
+
+def _metrics(study_runs):
+    out = {}
+    for (case, ctrl), r in study_runs.items():
+        out.setdefault(case, {})[ctrl] = r.metrics()
+    return out
+
+
+@pytest.fixture(scope="module")
+def findings(study_runs):
+    return {f["id"]: f for f in paper_findings(_metrics(study_runs))}
+
+
+@pytest.mark.parametrize("case, controller", sorted(MEASURED))
+def test_coordinated_arc_within_measured_bounds(study_runs, case, controller):
+    m = study_runs[case, controller].metrics()
+    assert m["diverged"] is None
+    late, rms = MEASURED[case, controller]
+    assert np.all(np.array(m[LATE]) <= MARGIN * np.array(late)), m[LATE]
+    assert np.all(np.array(m[RMS]) <= MARGIN * np.array(rms)), m[RMS]
+
+
+def test_every_run_commands_in_range_and_estimates_in_bounds(study_runs):
+    nominal, ref = nominal_model(), ReferenceMotion()
+    for (case, ctrl), r in study_runs.items():
+        assert r.diverged is None, (case, ctrl, r.diverged)
+        assert r.t[-1] == pytest.approx(ref.duration, abs=1e-9)
+        assert np.all(np.isfinite(r.u)) and np.max(np.abs(r.u)) <= 10.0, (case, ctrl)
+        bounds = make_controller(ctrl, nominal, ref, 1e-3).theta_bounds
+        if bounds.size:
+            assert np.all(r.theta_hat >= bounds[:, 0] - 1e-9) and np.all(r.theta_hat <= bounds[:, 1] + 1e-9)
+
+
+def test_case1_coordinated_vs_independent(findings):
+    """Paper: about 10x smaller error than the independent ARC. Measured factors (independent / coordinated,
+    swing, boom, stick): observer (0.85, 2.7, 4.1), overparam (1.8, 4.5, 4.6): smaller on the coupled boom and
+    stick joints, not 5x on every joint (not reproduced; README explains)."""
+    for ctrl, lo in (("observer", (0.6, 1.9, 2.9)), ("overparam", (1.3, 3.2, 3.3))):
+        f = findings[f"no_load:{ctrl}_vs_independent"]
+        factors = np.array(list(f["measured"][f"factor_independent_over_{ctrl}"].values()))
+        assert np.all(factors >= lo), (ctrl, factors)
+        assert not f["reproduced"], factors
+
+
+def test_case1_overparam_better_than_observer(findings):
+    f = findings["no_load:overparam_tracks_better_than_observer"]
+    assert f["reproduced"], f["measured"]  # measured geometric-mean ratio 0.66
+
+
+def test_case2_load_robustness(findings, study_runs):
+    """Paper: same error level with the unknown 30 kg load. Measured load / no-load: observer (1.1, 4.7, 2.4),
+    overparam (6.8, 4.5, 9.3): the start-up of the motion, before the payload estimates have converged, is
+    where both lose (not reproduced)."""
+    for ctrl, hi in (("observer", (1.6, 6.6, 3.4)), ("overparam", (9.5, 6.3, 13.0))):
+        f = findings[f"load:{ctrl}_performance_robustness"]
+        ratios = np.array(list(f["measured"]["ratio_load_over_no_load"].values()))
+        assert np.all(ratios <= hi), (ctrl, ratios)
+        assert not f["reproduced"]
+
+
+def test_case2_payload_estimates(study_runs, findings):
+    """The observer-based ARC's m_L estimate ends within 10% of 30 kg (measured 28.0 kg): reproduced. The
+    overparametrizing ARC's ends at 31.0 kg, also within 10%: the paper's "does not converge" is not reproduced."""
+    obs = study_runs["load", "observer"]
+    i = obs.theta_names.index("m_L")
+    assert abs(obs.theta_hat[-1, i] - 30.0) <= 3.0
+    assert findings["load:observer_payload_estimate_converges"]["reproduced"]
+    assert not findings["load:overparam_payload_estimate_does_not_converge"]["reproduced"]
+
+
+def test_case3_observer_more_noise_sensitive(study_runs, findings):
+    """Swing valve total variation per second with sensor noise: observer 1427, overparam 812 V/s (1.76x);
+    observer tracks worse (geometric mean ratio 1.7). Both reproduced."""
+    tv_obs = study_runs["noise", "observer"].metrics()["u_total_variation_per_s"][0]
+    tv_op = study_runs["noise", "overparam"].metrics()["u_total_variation_per_s"][0]
+    assert tv_obs > 1.4 * tv_op, (tv_obs, tv_op)
+    assert findings["noise:observer_valve_noisier_than_overparam"]["reproduced"]
+    assert findings["noise:overparam_tracks_better_than_observer"]["reproduced"]
+    # and the noise is what makes the valve busy: without it the same controller is 300x quieter
+    assert study_runs["no_load", "observer"].metrics()["u_total_variation_per_s"][0] < tv_obs / 100
+
+
+# ----------------------------------------------------------------------------- adaptation works
+PARAMETRIC = dataclasses.replace(CASES["load"], name="parametric", friction=False, disturbance=(20.0, -40.0, 15.0))
+
+
+def _cycle_errors(controller, **options):
+    ref = ReferenceMotion(cycles=3)
+    r = run_case(PARAMETRIC, controller, reference=ref, controller_options=options)
+    assert r.diverged is None
+    period = ref.t_rest + 2 * ref.move_time + ref.t_dwell
+    e = np.abs(r.e)
+    cyc = [np.max(e[(r.t >= k * period + ref.t_rest) & (r.t < (k + 1) * period)], axis=0) for k in range(3)]
+    return np.array(cyc)
+
+
+@pytest.mark.parametrize("controller", ["observer", "overparam"])
+def test_adaptation_reduces_error_over_repeated_motion(controller):
+    """Parametric uncertainty only (unknown 30 kg payload and constant joint disturbance, no friction, no
+    noise), the motion three times: the last cycle's error is smaller than the first's on every joint,
+    and with the adaptation switched off it is not. Measured last / first cycle: observer (0.27, 0.15, 0.39),
+    overparam (0.58, 0.82, 0.86); frozen estimates: 1.00 on every joint, with 8-60x larger errors."""
+    cyc = _cycle_errors(controller)
+    assert np.all(cyc[2] < 0.95 * cyc[0]), cyc
+    frozen = _cycle_errors(controller, adapt=False)
+    assert np.all(frozen[2] >= 0.99 * frozen[0]), frozen
+    assert np.all(frozen[2] > 3 * cyc[2]), (frozen, cyc)
+
+
+def _late_error(controller, **options):
+    m = run_case("no_load", controller, controller_options=options).metrics()
+    return m["diverged"], np.array(m[LATE])
+
+
+@pytest.mark.parametrize("controller", ["observer", "overparam"])
+def test_controller_without_adaptation_fails_the_bounds(controller):
+    """Frozen estimates (the cylinder friction is then left to the robust terms) break the case-1 bound.
+    Measured max |e| after 0.5 s: observer (2.2, 3.3, 2.1)e-4, overparam (1.6, 2.4, 3.1)e-4 rad."""
+    diverged, late = _late_error(controller, adapt=False)
+    assert diverged is not None or np.any(late > MARGIN * np.array(MEASURED["no_load", controller][0])), late
+
+
+def test_observer_without_model_compensation_fails_the_bounds(monkeypatch):
+    """Dropping the calculable dP^_Ld/dt of eq. (21) (a zero rate) breaks the observer's case-1 bound."""
+    import controllers.observer as mod
+
+    real = mod.virtual_control_rate
+    monkeypatch.setattr(mod, "virtual_control_rate", lambda *a: (real(*a)[0], np.zeros(3)))
+    diverged, late = _late_error("observer")
+    assert diverged is not None or np.any(late > MARGIN * np.array(MEASURED["no_load", "observer"][0])), late
