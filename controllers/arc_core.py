@@ -13,8 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.dynamics import (coriolis_terms, cylinder_geometry, gravity_terms,
-                                  mass_matrix_terms)
+from hydroarc_mj.dynamics import rigid_body_terms
 
 CS_STEP = 1e-30  # complex-step size: far below round-off of any term, so Im/h is exact
 
@@ -37,15 +36,17 @@ def virtual_control(chain, q, qd, th, r0, r1, r2, k1, K2, Ks2):
     th = [m_L, T_n1, T_n2, T_n3]. Any dtype (float for the law, complex for its derivatives).
     """
     z1, z2, qr1, qr2 = step1_errors(q, qd, r0, r1, r2, k1)
-    Mc, ML = mass_matrix_terms(chain, q)
-    Cc, CL = coriolis_terms(chain, q, qd)
-    Gc, GL = gravity_terms(chain, q)
-    x, dx = cylinder_geometry(chain, q)
+    Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
     m = th[0]
-    tau = (Mc + ML * m) @ qr2 + (Cc + CL * m) @ qr1 + Gc + GL * m - th[1:4] - (K2 + Ks2) * z2
     out = np.empty(3, dtype=q.dtype)
     for i in range(3):
-        out[i] = tau[i] / dx[i, i]
+        Mq = 0.0 * m
+        Cq = 0.0 * m
+        for j in range(3):
+            Mq += (Mc[i, j] + ML[i, j] * m) * qr2[j]
+            Cq += (Cc[i, j] + CL[i, j] * m) * qr1[j]
+        tau = Mq + Cq + Gc[i] + GL[i] * m - th[1 + i] - (K2[i] + Ks2[i]) * z2[i]
+        out[i] = tau / dx[i, i]
     return out
 
 
@@ -81,12 +82,14 @@ def virtual_control_jacobians(chain, q, qd, th, ref, k1, K2, Ks2):
 def step1_regressor(chain, q, qd, r0, r1, r2, k1):
     """phi2 (3, 4) of eq. (13): [-M_L qdd_r - C_L qd_r - G_L, I], and z2."""
     z1, z2, qr1, qr2 = step1_errors(q, qd, r0, r1, r2, k1)
-    Mc, ML = mass_matrix_terms(chain, q)
-    Cc, CL = coriolis_terms(chain, q, qd)
-    Gc, GL = gravity_terms(chain, q)
+    Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
     phi = np.zeros((3, 4))
-    col = -(ML @ qr2 + CL @ qr1 + GL)
     for i in range(3):
-        phi[i, 0] = col[i]
+        Mq = 0.0
+        Cq = 0.0
+        for j in range(3):
+            Mq += ML[i, j] * qr2[j]
+            Cq += CL[i, j] * qr1[j]
+        phi[i, 0] = -(Mq + Cq + GL[i])
         phi[i, i + 1] = 1.0
     return phi, z2

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.dynamics import coriolis_terms, cylinder_geometry, gravity_terms, mass_matrix_terms
+from hydroarc_mj.dynamics import cylinder_geometry, rigid_body_terms, solve3
 from hydroarc_mj.trajectory import reference_eval
 
 from . import register
@@ -69,21 +69,27 @@ def observer_accel(chain, q, qd, ydr, P_L, theta_bar, Ko, dt):
     Euler): yddot_r = (M_bar + dt K)^-1 [dx/dq P_L + K (qd - ydot_r) + theta_bar_2 - C_bar ydot_r - G_bar],
     so that the high observer gains that the friction needs stay stable at 1 kHz.
     """
-    Mc, ML = mass_matrix_terms(chain, q)
-    Cc, CL = coriolis_terms(chain, q, qd)
-    Gc, GL = gravity_terms(chain, q)
-    x, dx = cylinder_geometry(chain, q)
+    Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
     m = theta_bar[0]
     eo2 = qd - ydr
     rhs = np.empty(3)
+    A = np.empty((3, 3))
     for i in range(3):
-        rhs[i] = dx[i, i] * P_L[i] + Ko[i] * eo2[i] + theta_bar[1 + i]
-    rhs -= (Cc + CL * m) @ ydr + Gc + GL * m
-    A = Mc + ML * m
-    for i in range(3):
+        Cy = 0.0
+        for j in range(3):
+            Cy += (Cc[i, j] + CL[i, j] * m) * ydr[j]
+            A[i, j] = Mc[i, j] + ML[i, j] * m
         A[i, i] += dt * Ko[i]
-    yddr = np.linalg.solve(A, rhs)
-    w = CL @ ydr + GL + ML @ yddr
+        rhs[i] = dx[i, i] * P_L[i] + Ko[i] * eo2[i] + theta_bar[1 + i] - (Cy + Gc[i] + GL[i] * m)
+    yddr = solve3(A, rhs)
+    w = np.empty(3)
+    for i in range(3):
+        Cy = 0.0
+        My = 0.0
+        for j in range(3):
+            Cy += CL[i, j] * ydr[j]
+            My += ML[i, j] * yddr[j]
+        w[i] = Cy + GL[i] + My
     return yddr, w, eo2
 
 

@@ -28,8 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.dynamics import (coriolis_terms, cylinder_geometry, det_adj_terms, gravity_terms,
-                                  mass_matrix_terms)
+from hydroarc_mj.dynamics import cylinder_geometry, det_adj_terms, mass_matrix_terms, rigid_body_terms
 from hydroarc_mj.trajectory import reference_eval
 
 from . import register
@@ -66,22 +65,25 @@ def adjugate_model(chain, q, qd):
     Returns I (4,), Idot (4,), CG (4, 3) with C_t qd + G_t = sum_i CG[i] m_L^i, Mbar (3, 3, 3).
     dI/dt coefficients by complex step along qd (exact).
     """
-    Mc, ML = mass_matrix_terms(chain, q)
-    Cc, CL = coriolis_terms(chain, q, qd)
-    Gc, GL = gravity_terms(chain, q)
+    Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
     I, Mbar = det_adj_terms(Mc, ML)
     h = CS_STEP
     qc = q + 1j * h * qd
     Mcc, MLc = mass_matrix_terms(chain, qc)
     Ic, _ = det_adj_terms(Mcc, MLc)
     Idot = Ic.imag / h
-    cc = Cc @ qd + Gc
-    cl = CL @ qd + GL
+    cc = np.empty(3)
+    cl = np.empty(3)
+    for i in range(3):
+        cc[i] = (Cc[i, 0] * qd[0] + Cc[i, 1] * qd[1] + Cc[i, 2] * qd[2]) + Gc[i]
+        cl[i] = (CL[i, 0] * qd[0] + CL[i, 1] * qd[1] + CL[i, 2] * qd[2]) + GL[i]
+    # adj M (C_t qd + G_t) = (sum_d Mbar[d] m_L^d)(cc + cl m_L), collected by powers of m_L
     CG = np.zeros((4, 3))
-    CG[0] = Mbar[0] @ cc
-    CG[1] = Mbar[1] @ cc + Mbar[0] @ cl
-    CG[2] = Mbar[2] @ cc + Mbar[1] @ cl
-    CG[3] = Mbar[2] @ cl
+    for d in range(3):
+        for i in range(3):
+            for j in range(3):
+                CG[d, i] += Mbar[d, i, j] * cc[j]
+                CG[d + 1, i] += Mbar[d, i, j] * cl[j]
     return I, Idot, CG, Mbar
 
 

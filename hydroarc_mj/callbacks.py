@@ -1,13 +1,33 @@
 """MuJoCo callbacks that integrate the chamber pressures inside ``mj_step``.
 
-MuJoCo's ``mjcb_act_dyn`` / ``mjcb_act_bias`` are process-global. These callbacks hold no state of
-their own: every number they use is read from the ``MjModel`` they are called with (the packed
-hydraulic parameters live in ``actuator_dynprm`` / ``actuator_biasprm``), so two arms with different
-payloads or parameters in one process cannot cross-talk. Actuators not tagged as hydroarc cylinders
-are left alone.
+MuJoCo's ``mjcb_act_dyn`` / ``mjcb_act_bias`` are process-global. The callbacks installed here are
+native code (numba ``cfunc``, see :mod:`hydroarc_mj.native`): a Python callback costs ~20 us per
+plant step for three cylinders, several times the rigid-body step itself. They hold no state of
+their own: every number they use is read from the ``mjModel`` / ``mjData`` they are called with
+(the packed hydraulic parameters live in ``actuator_dynprm`` / ``actuator_biasprm``), so two arms
+with different payloads or parameters in one process cannot cross-talk. Actuators not tagged as
+hydroarc cylinders (``biasprm[9] == TAG``, two activations) are left alone: zero activation rate,
+zero bias force.
 
-Python callbacks break model compilation while installed, so :func:`suspended` removes them around
-every compile (``hydroarc_mj.model.build_model`` uses it) and puts back whatever was there.
+What the callbacks compute, per cylinder i (actdim = 2, activations = chamber pressures P1, P2):
+
+* ``act_dyn`` writes dP1/dt, dP2/dt (:func:`hydraulics.pressure_rates`) into ``d->act_dot`` itself
+  (MuJoCo ignores the return value when actdim > 1);
+* ``act_bias`` returns the rod force ``A1 P1 - A2 P2`` at the *next-step* pressures
+  ``act + h act_dot``, less the seal friction. MuJoCo has already filled act_dot for this forward
+  pass. Using the pressures at the end of the step (a semi-implicit Euler for the
+  pressure-velocity pair) keeps the closed-valve hydraulic spring from gaining energy; the force
+  from ``act`` alone makes it unstable under Euler.
+
+:func:`suspended` removes whatever act_dyn/act_bias callbacks are installed around every model
+compile (``hydroarc_mj.model.build_model`` uses it) and puts them back afterwards, because
+
+* a *Python* callback (someone else's, or a test oracle) breaks model compilation while installed:
+  the compiler's internal forward passes hand it a model the bindings do not know (ValueError);
+* a compile-time forward pass must not run hydroarc dynamics on a model whose parameters are not
+  written yet (the tag check makes ours return zeros there, but nothing is gained by calling them).
+
+The native callbacks compile on first use (~0.4 s with numba's cache warm, ~2 s cold).
 """
 
 from __future__ import annotations
@@ -16,67 +36,54 @@ import contextlib
 import threading
 
 import mujoco
-import numpy as np
 
-from .hydraulics import BIAS, TAG, cylinder_force, pressure_rates, seal_friction
+from . import native
 
-_lock = threading.Lock()
-_installed = False
-
-
-def act_dyn(m, d, i):
-    """Writes dP1/dt, dP2/dt of cylinder i into d.act_dot (actdim = 2: the return is ignored)."""
-    b = m.actuator_biasprm[i]
-    if b[9] != TAG:
-        return 0.0
-    p = m.actuator_dynprm[i]
-    adr = m.actuator_actadr[i]
-    act = d.act
-    dP1, dP2 = pressure_rates(d.ctrl[i], act[adr], act[adr + 1], d.actuator_length[i] - p[9],
-                              d.actuator_velocity[i], p[0], p[1], p[2], p[3], p[4], p[5], p[6],
-                              p[7], p[8], b[2], b[3], b[4])
-    d.act_dot[adr] = dP1
-    d.act_dot[adr + 1] = dP2
-    return 0.0
+_lock = threading.RLock()
+_compiled = None  # (cfunc act_dyn, cfunc act_bias), kept alive here: MuJoCo holds raw pointers
 
 
-def act_bias(m, d, i):
-    """Cylinder force A1 P1 - A2 P2 from the next-step pressures act + h act_dot, less seal friction.
+def compiled():
+    """The native (act_dyn, act_bias) numba cfuncs, measuring the struct layout and compiling on
+    first call."""
+    global _compiled
+    with _lock:
+        if _compiled is None:
+            _compiled = native.compile_callbacks(native.find_layout())
+        return _compiled
 
-    MuJoCo has already filled act_dot for this forward pass. Using the pressures at the end of the
-    step (a semi-implicit Euler for the pressure-velocity pair) keeps the closed-valve hydraulic
-    spring from gaining energy; the force from ``act`` alone makes it unstable under Euler.
-    """
-    b = m.actuator_biasprm[i]
-    if b[9] != TAG:
-        return 0.0
-    adr = m.actuator_actadr[i]
-    h = m.opt.timestep
-    act = d.act
-    act_dot = d.act_dot
-    return (cylinder_force(act[adr] + h * act_dot[adr], act[adr + 1] + h * act_dot[adr + 1], b[0], b[1])
-            - seal_friction(d.actuator_velocity[i], b[5], b[6]))
+
+def __getattr__(name):
+    # act_dyn / act_bias: the ctypes function objects that are installed (what
+    # mujoco.get_mjcb_act_dyn() returns while they are), compiled on first access.
+    if name == "act_dyn":
+        return compiled()[0].ctypes
+    if name == "act_bias":
+        return compiled()[1].ctypes
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def install() -> None:
     """Install the hydraulic callbacks (idempotent)."""
-    global _installed
+    dyn, bias = compiled()
     with _lock:
-        mujoco.set_mjcb_act_dyn(act_dyn)
-        mujoco.set_mjcb_act_bias(act_bias)
-        _installed = True
+        mujoco.set_mjcb_act_dyn(dyn.ctypes)
+        mujoco.set_mjcb_act_bias(bias.ctypes)
 
 
 def uninstall() -> None:
-    global _installed
+    """Remove the act_dyn / act_bias callbacks (whoever installed them)."""
     with _lock:
         mujoco.set_mjcb_act_dyn(None)
         mujoco.set_mjcb_act_bias(None)
-        _installed = False
 
 
 def installed() -> bool:
-    return mujoco.get_mjcb_act_dyn() is not None
+    """True if the hydraulic callbacks are the ones installed now."""
+    if _compiled is None:
+        return False
+    dyn, bias = _compiled
+    return mujoco.get_mjcb_act_dyn() is dyn.ctypes and mujoco.get_mjcb_act_bias() is bias.ctypes
 
 
 @contextlib.contextmanager

@@ -190,3 +190,18 @@ def run_case(case: str | Case, controller: str, duration: float | None = None, c
 def true_parameters(case: Case, theta_names) -> dict:
     """The true values of the estimated parameters that have one (the payload)."""
     return {name: case.payload for name in theta_names if name == "m_L"}
+
+
+def warm_up(controllers=None) -> float:
+    """Compile (or load from numba's disk cache) every kernel the given controllers' runs use.
+
+    Worker processes that start after this load the cache instead of compiling side by side (on a
+    fresh checkout: about a minute once, instead of each worker compiling for minutes). Returns the
+    wall time it took [s].
+    """
+    import controllers as registry
+
+    t0 = time.perf_counter()
+    for name in (registry.names() if controllers is None else controllers):
+        run_case("no_load", name, duration=3 * CONTROL_DT)
+    return time.perf_counter() - t0

@@ -9,9 +9,12 @@ call (numba compiles on first use).
     PYTHONPATH=. python scripts/bench_model.py          # after: speed-up and max relative difference
 
 The reference (``--ref``, default /tmp/model_ref.npz) holds every output at every state and the
-baseline timings. The difference is max|a - b| / max|b| per output array, with the real and the
-imaginary parts compared separately (the imaginary part of a complex-step evaluation is ~1e-30 of
-the real part, so a complex norm would hide any error in it).
+baseline timings. The machine is shared, so the minimum over repeats is printed beside the median.
+A call from Python pays numba's dispatch (typing and unboxing the 15-array ``Chain`` named tuple,
+~2 us here) on top of the work; ``--in-numba`` also times the model functions called from a numba
+loop, which is how the controllers' own numba code calls them. The difference is max|a - b| / max|b|
+per output array, with the real and the imaginary parts compared separately (the imaginary part of
+a complex-step evaluation is ~1e-30 of the real part, so a complex norm would hide any error in it).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from controllers import arc_core, observer, overparam
 from hydroarc_mj import dynamics
@@ -93,7 +97,7 @@ def cases(chain):
 
 
 def time_case(fn, states, repeats):
-    """Median over repeats of the mean seconds per call over all states."""
+    """(median, min) over repeats of the mean seconds per call over all states."""
     for s in states:
         fn(s)
     per_call = []
@@ -102,7 +106,54 @@ def time_case(fn, states, repeats):
         for s in states:
             fn(s)
         per_call.append((time.perf_counter() - t0) / len(states))
-    return statistics.median(per_call)
+    return statistics.median(per_call), min(per_call)
+
+
+@njit
+def _loop_q(fn, chain, Q, n):
+    acc = 0.0
+    for _ in range(n):
+        for i in range(Q.shape[0]):
+            acc += fn(chain, Q[i])[0].ravel()[0].real  # keeps the call from being optimised away
+    return acc
+
+
+@njit
+def _loop_qqd(fn, chain, Q, Qd, n):
+    acc = 0.0
+    for _ in range(n):
+        for i in range(Q.shape[0]):
+            acc += fn(chain, Q[i], Qd[i])[0].ravel()[0].real
+    return acc
+
+
+def in_numba_cases(chain, states):
+    """name -> function of n running n sweeps over the states inside numba."""
+    Qf = np.array([s["q"] for s in states])
+    Qdf = np.array([s["qd"] for s in states])
+    Qc = np.array([s["qc"] for s in states])
+    Qdc = np.array([s["qdc"] for s in states])
+    c = {}
+    for name in ("mass_matrix_terms", "gravity_terms", "cylinder_geometry", "mass_matrix_derivatives"):
+        fn = getattr(dynamics, name)
+        c[f"{name}/float"] = lambda n, fn=fn: _loop_q(fn, chain, Qf, n)
+        c[f"{name}/complex"] = lambda n, fn=fn: _loop_q(fn, chain, Qc, n)
+    for name in ("coriolis_terms", "rigid_body_terms"):
+        if hasattr(dynamics, name):
+            fn = getattr(dynamics, name)
+            c[f"{name}/float"] = lambda n, fn=fn: _loop_qqd(fn, chain, Qf, Qdf, n)
+            c[f"{name}/complex"] = lambda n, fn=fn: _loop_qqd(fn, chain, Qc, Qdc, n)
+    return c
+
+
+def time_in_numba(run, n_states, repeats, sweeps=50):
+    run(1)
+    per_call = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run(sweeps)
+        per_call.append((time.perf_counter() - t0) / (sweeps * n_states))
+    return statistics.median(per_call), min(per_call)
 
 
 def rel_diff(a, b):
@@ -122,38 +173,52 @@ def rel_diff(a, b):
     return worst
 
 
+def _report(out, ref, name, key, t, with_diff):
+    """One table row; stores the timings (and, with_diff, compares the outputs) under key."""
+    out[f"time__{key}"] = np.array(t)
+    if ref is not None and f"time__{key}" in ref:
+        t0 = ref[f"time__{key}"]
+        times = f"{t0[0] * 1e6:8.2f} {t0[1] * 1e6:7.2f} {t[0] * 1e6:8.2f} {t[1] * 1e6:7.2f} {t0[1] / t[1]:7.1f}x"
+        diff = ""
+        if with_diff:
+            diff = f"{max(rel_diff(out[k], ref[k]) for k in out if k.startswith(f'out__{key}__')):12.2e}"
+    else:
+        times, diff = f"{'':8s} {'':7s} {t[0] * 1e6:8.2f} {t[1] * 1e6:7.2f} {'':8s}", ""
+    print(f"{name:34s} {times} {diff}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--save", action="store_true", help="write the reference outputs and timings")
     ap.add_argument("--ref", type=Path, default=Path("/tmp/model_ref.npz"))
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--only", default="", help="substring filter on the case names")
+    ap.add_argument("--in-numba", action="store_true", help="also time the model functions inside numba")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         raise ValueError(f"--repeats must be >= 1; got {args.repeats}")
 
     chain = nominal_model().dynamics.chain
     states = random_states()
-    table = {k: v for k, v in cases(chain).items() if args.only in k}
     ref = None if args.save or not args.ref.exists() else dict(np.load(args.ref))
     out = {}
-    print(f"{'function/dtype':34s} {'before [us]':>12s} {'now [us]':>10s} {'speed-up':>9s} {'max rel diff':>13s}")
-    for name, fn in table.items():
-        t = time_case(fn, states, args.repeats)
+    print(f"{'[us per call]':34s} {'before':>8s} {'(min)':>7s} {'now':>8s} {'(min)':>7s} {'min/min':>8s}"
+          f" {'max rel diff':>12s}")
+    print("called from Python:")
+    for name, fn in cases(chain).items():
+        if args.only not in name:
+            continue
         key = name.replace("/", "__")
-        out[f"time__{key}"] = np.array(t)
         for i, s in enumerate(states):
             for k, arr in enumerate(fn(s)):
                 out[f"out__{key}__{i}__{k}"] = np.asarray(arr)
-        before, diff = "", ""
-        if ref is not None and f"time__{key}" in ref:
-            t0 = float(ref[f"time__{key}"])
-            before = f"{t0 * 1e6:12.2f} {t * 1e6:10.2f} {t0 / t:8.1f}x"
-            d = max(rel_diff(out[k], ref[k]) for k in out if k.startswith(f"out__{key}__"))
-            diff = f"{d:13.2e}"
-        else:
-            before = f"{'':12s} {t * 1e6:10.2f} {'':9s}"
-        print(f"{name:34s} {before} {diff}")
+        _report(out, ref, name, key, time_case(fn, states, args.repeats), True)
+    if args.in_numba:
+        print("called from numba:")
+        for name, run in in_numba_cases(chain, states).items():
+            if args.only in name:
+                _report(out, ref, name, "numba__" + name.replace("/", "__"),
+                        time_in_numba(run, len(states), args.repeats), False)
     if ref is None:
         np.savez(args.ref, **out)
         print(f"reference saved to {args.ref}")

@@ -243,6 +243,13 @@ def main(argv=None) -> int:
     done = {}
     jobs = min(args.jobs, len(tasks))
     run_args = (args.duration, args.seed, str(out), not args.no_record)
+    if jobs > 1:
+        # compile the numba kernels once here (seconds when cached) so the workers load them
+        from hydroarc_mj.simulation import warm_up
+
+        print("paper_study: preparing compiled kernels (about a minute on a fresh checkout, then cached)...",
+              file=sys.stderr, flush=True)
+        warm_up(ctrls)
     with tqdm(total=len(tasks), desc="paper study", unit="run") as bar:
         def finished(r):
             done[(r["case"], r["controller"])] = r

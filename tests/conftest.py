@@ -57,6 +57,9 @@ def study_runs():
     import os
     from concurrent.futures import ProcessPoolExecutor
 
+    from hydroarc_mj.simulation import warm_up
+
+    warm_up(STUDY_CONTROLLERS)  # compile once here; the forked workers inherit the compiled kernels
     jobs = [(c, k) for c in STUDY_CASES for k in STUDY_CONTROLLERS]
     with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
         return dict(zip(jobs, pool.map(_study_run, jobs)))

@@ -125,8 +125,9 @@ def test_compiling_with_callbacks_installed(params):
     assert mujoco.get_mjcb_act_dyn() is callbacks.act_dyn
     from hydroarc_mj.model import SCENE_XML
 
-    with pytest.raises(ValueError):  # why build_model suspends them: a Python callback breaks compilation
-        mujoco.MjModel.from_xml_path(str(SCENE_XML))
+    # the native callbacks survive a compile even unsuspended (a Python one would raise ValueError,
+    # one reason build_model suspends them; tests/test_callbacks.py checks that case)
+    mujoco.MjModel.from_xml_path(str(SCENE_XML))
     m = build_model(params, payload=5.0)
     assert m.nu == 3
     assert mujoco.get_mjcb_act_dyn() is callbacks.act_dyn

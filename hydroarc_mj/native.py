@@ -1,0 +1,348 @@
+"""The hydraulic actuator callbacks as native (numba ``cfunc``) MuJoCo callbacks of type ``mjfAct``.
+
+``mjfAct`` is ``mjtNum (*)(const mjModel* m, const mjData* d, int id)``: MuJoCo hands the callback
+raw struct pointers, so the compiled code reads the fields it needs itself. The structs' layout
+differs between MuJoCo versions and is not exposed to Python, so :func:`find_layout` measures each
+pointer field's byte offset when the callbacks are first compiled, by scanning the struct memory of probe models for the
+address of the array the Python binding exposes (``m.actuator_dynprm.ctypes.data`` and so on). The
+offsets are then compiled into the callbacks as constants.
+
+Scanning rules (what makes this robust rather than lucky):
+
+* MuJoCo lays out the arrays of one buffer in the order of the struct's pointer fields, and a
+  zero-size array gets the address of the next array. A field's address can therefore also appear
+  in the zero-size fields right before it, never after it: the matches must form one run of
+  consecutive 8-byte words, and the field is the last word of the run.
+* Two probe models with different sizes (and different empty arrays) must give the same offset.
+* All offsets must be distinct, and ``opt.timestep`` must be the one double that follows two
+  different values written into the probe model.
+
+Anything else raises :class:`LayoutError` (from ``callbacks.install``), naming the field: a MuJoCo whose layout breaks
+these rules needs this module looked at, not a silent guess.
+
+The equations are not here: the callbacks call :func:`hydraulics.pressure_rates`,
+:func:`hydraulics.cylinder_force` and :func:`hydraulics.seal_friction`, the same numba functions
+the scipy reference ODE and the tests use.
+
+Caching: the callback bodies (``act_dyn_at`` / ``act_bias_at``) are numba-cached and take the
+layout as an argument, so a cache can never carry offsets from another MuJoCo build; only the
+two-line ``cfunc`` wrappers, which bind the measured layout as a constant, compile in every
+process (~0.4 s). As everywhere numba's cache is used, a change to ``hydraulics.py`` alone is not
+noticed by the cache of the functions here that call it (numba checks the defining file only):
+clear ``__pycache__/*.nbi`` after editing the equations.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+from llvmlite import ir
+from numba import cfunc, njit, types
+from numba.extending import intrinsic
+
+from .hydraulics import BIAS, PRM, TAG, cylinder_force, pressure_rates, seal_friction
+
+WORD = 8  # bytes in a pointer field (64-bit MuJoCo only: the scan reads 8-byte words)
+
+
+class LayoutError(RuntimeError):
+    """The MuJoCo struct layout could not be measured unambiguously."""
+
+
+class Layout(NamedTuple):
+    """Byte offsets of the fields the callbacks read, in mjModel (m_*) and mjData (d_*)."""
+
+    m_actadr: int
+    m_actnum: int
+    m_outadr: int
+    m_dynprm: int
+    m_biasprm: int
+    m_timestep: int
+    d_act: int
+    d_act_dot: int
+    d_ctrl: int
+    d_length: int
+    d_velocity: int
+    n_dyn: int   # doubles per actuator_dynprm row (mjNDYN)
+    n_bias: int  # doubles per actuator_biasprm row (mjNBIAS)
+
+
+MODEL_FIELDS = dict(m_actadr="actuator_actadr", m_actnum="actuator_actnum", m_outadr="actuator_outadr",
+                    m_dynprm="actuator_dynprm", m_biasprm="actuator_biasprm")
+DATA_FIELDS = dict(d_act="act", d_act_dot="act_dot", d_ctrl="ctrl", d_length="actuator_length",
+                   d_velocity="actuator_velocity")
+
+# Two probes with different counts everywhere near the fields read (actuators with and without
+# activations, joint and tendon transmissions), so that different arrays are empty in each.
+_PROBE_A = """
+<mujoco><worldbody><body><joint name="j" type="slide"/><geom size=".1"/></body></worldbody>
+<actuator><general joint="j" dyntype="user" actdim="2" biastype="user"/>
+<general joint="j" dyntype="user" actdim="2" biastype="user"/></actuator></mujoco>
+"""
+_PROBE_B = """
+<mujoco><worldbody>
+  <site name="s0" pos="0 0 1"/>
+  <body name="a" pos="0 0 1"><joint name="ja" axis="0 1 0"/><geom type="capsule" size=".1" fromto="0 0 0 1 0 0"/>
+    <site name="s1" pos="1 0 0"/>
+    <body name="b" pos="1 0 0"><joint name="jb" axis="0 1 0"/><geom type="capsule" size=".1" fromto="0 0 0 1 0 0"/>
+      <site name="s2" pos="1 0 0"/></body></body></worldbody>
+<tendon><spatial name="t"><site site="s0"/><site site="s1"/></spatial>
+  <spatial name="u"><site site="s1"/><site site="s2"/></spatial></tendon>
+<actuator><motor joint="ja"/>
+  <general name="t" tendon="t" dyntype="user" actdim="2" biastype="user"/>
+  <general joint="jb" dyntype="filter" dynprm="0.1"/>
+  <general tendon="u" dyntype="user" actdim="2" biastype="user"/></actuator>
+<sensor><jointpos joint="ja"/><actuatorfrc actuator="t"/></sensor>
+<keyframe><key qpos="0.1 0.2"/></keyframe></mujoco>
+"""
+
+
+# ----------------------------------------------------------------------------- measuring the layout
+def _scan(address: int, targets: dict, limit: int = 1 << 22) -> dict:
+    """name -> byte offsets of the 8-byte words equal to targets[name], from ``address`` on.
+
+    Reads forward in 512-byte chunks only as far as needed: until each target has been seen and a
+    different word follows its last match (the end of its run), so the scan stays inside the struct
+    (the fields looked for are never its last ones).
+    """
+    words = np.empty(0, np.uint64)
+    want = {k: np.uint64(v) for k, v in targets.items()}
+    chunk = 512
+    while words.size * WORD < limit:
+        new = np.frombuffer(ctypes.string_at(address + words.size * WORD, chunk), np.uint64)
+        words = np.concatenate([words, new])
+        done = True
+        for v in want.values():
+            hits = np.flatnonzero(words == v)
+            if hits.size == 0 or hits[-1] >= words.size - 1:
+                done = False
+                break
+        if done:
+            return {k: np.flatnonzero(words == v) * WORD for k, v in want.items()}
+    missing = [k for k, v in want.items() if not np.any(words == v)]
+    raise LayoutError(f"struct fields {missing} not found within {limit} bytes of the struct")
+
+
+def _last_of_run(name: str, offsets: np.ndarray) -> int:
+    if offsets.size == 0:
+        raise LayoutError(f"field {name}: its address does not appear in the struct")
+    if np.any(np.diff(offsets) != WORD):
+        raise LayoutError(f"field {name}: its address appears at non-adjacent offsets {offsets.tolist()}")
+    return int(offsets[-1])
+
+
+def _timestep_offset(m: mujoco.MjModel) -> int:
+    """Offset of opt.timestep: the only double of the model struct that follows two written values."""
+    found = []
+    old = m.opt.timestep
+    try:
+        for value in (0.00123456789012345, 0.00987654321098765):
+            m.opt.timestep = value
+            bits = np.float64(value).view(np.uint64)
+            hits = _scan(m._address, {"timestep": int(bits)}, limit=1 << 16)["timestep"]
+            if hits.size != 1:
+                raise LayoutError(f"opt.timestep: value {value} found at {hits.tolist()} in the model struct")
+            found.append(int(hits[0]))
+    finally:
+        m.opt.timestep = old
+    if found[0] != found[1]:
+        raise LayoutError(f"opt.timestep: offsets {found} differ between two written values")
+    return found[0]
+
+
+def _probe_layout(xml: str) -> Layout:
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    offs = {}
+    hits = _scan(m._address, {k: getattr(m, f).ctypes.data for k, f in MODEL_FIELDS.items()})
+    offs.update({k: _last_of_run(MODEL_FIELDS[k], v) for k, v in hits.items()})
+    hits = _scan(d._address, {k: getattr(d, f).ctypes.data for k, f in DATA_FIELDS.items()})
+    offs.update({k: _last_of_run(DATA_FIELDS[k], v) for k, v in hits.items()})
+    offs["m_timestep"] = _timestep_offset(m)
+    return Layout(n_dyn=m.actuator_dynprm.shape[1], n_bias=m.actuator_biasprm.shape[1], **offs)
+
+
+def find_layout() -> Layout:
+    """Measure the field offsets on both probe models and check that they agree (see module doc)."""
+    if ctypes.sizeof(ctypes.c_void_p) != WORD:
+        raise LayoutError("the native callbacks need a 64-bit process")
+    a, b = _probe_layout(_PROBE_A), _probe_layout(_PROBE_B)
+    if a != b:
+        diff = {k: (x, y) for k, x, y in zip(Layout._fields, a, b) if x != y}
+        raise LayoutError(f"field offsets differ between the probe models: {diff}")
+    model_offs = [a.m_actadr, a.m_actnum, a.m_outadr, a.m_dynprm, a.m_biasprm, a.m_timestep]
+    data_offs = [a.d_act, a.d_act_dot, a.d_ctrl, a.d_length, a.d_velocity]
+    if len(set(model_offs)) != len(model_offs) or len(set(data_offs)) != len(data_offs):
+        raise LayoutError(f"two fields measured at the same offset: {a}")
+    if a.n_bias <= BIAS["tag"]:
+        raise LayoutError(f"actuator_biasprm has {a.n_bias} entries; the tag needs index {BIAS['tag']}")
+    return a
+
+
+# ----------------------------------------------------------------------------- raw memory in numba
+@intrinsic
+def _address_of(typingctx, ptr):
+    """A void* as an int64 address."""
+    sig = types.int64(ptr)
+
+    def codegen(context, builder, signature, args):
+        return builder.ptrtoint(args[0], ir.IntType(64))
+
+    return sig, codegen
+
+
+@intrinsic
+def _load_f64(typingctx, addr):
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.load(builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
+
+    return sig, codegen
+
+
+@intrinsic
+def _load_i64(typingctx, addr):
+    sig = types.int64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.load(builder.inttoptr(args[0], ir.IntType(64).as_pointer()))
+
+    return sig, codegen
+
+
+@intrinsic
+def _load_i32(typingctx, addr):
+    """An int field (C int is 32 bits on every platform MuJoCo supports), widened to int64."""
+    sig = types.int64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        v = builder.load(builder.inttoptr(args[0], ir.IntType(32).as_pointer()))
+        return builder.sext(v, ir.IntType(64))
+
+    return sig, codegen
+
+
+@intrinsic
+def _store_f64(typingctx, addr, value):
+    sig = types.none(types.int64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        builder.store(args[1], builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def _f64(ptr, k):
+    return _load_f64(ptr + 8 * k)
+
+
+@njit(cache=True)
+def _row(base, field_offset, k):
+    """Address of element k of the mjtNum array whose pointer field is at base + field_offset."""
+    return _load_i64(base + field_offset) + 8 * k
+
+
+@njit(cache=True)
+def _int_at(base, field_offset, k):
+    return _load_i32(_load_i64(base + field_offset) + 4 * k)
+
+
+_TAG_AT = BIAS["tag"]
+# packed-row indices as plain ints (numba cannot read a global dict)
+_DYN_A1 = PRM["A1"]
+_DYN_A2 = PRM["A2"]
+_DYN_Vh1 = PRM["Vh1"]
+_DYN_Vh2 = PRM["Vh2"]
+_DYN_kq1 = PRM["kq1"]
+_DYN_kq2 = PRM["kq2"]
+_DYN_beta_e = PRM["beta_e"]
+_DYN_Ps = PRM["Ps"]
+_DYN_Pr = PRM["Pr"]
+_DYN_L0 = PRM["L0"]
+_BIAS_A1 = BIAS["A1"]
+_BIAS_A2 = BIAS["A2"]
+_BIAS_P_vapour = BIAS["P_vapour"]
+_BIAS_dP_laminar = BIAS["dP_laminar"]
+_BIAS_u_max = BIAS["u_max"]
+_BIAS_coulomb = BIAS["coulomb"]
+_BIAS_coulomb_velocity = BIAS["coulomb_velocity"]
+
+
+@njit(cache=True)
+def _is_cylinder(m, i, lay):
+    """Tagged as a hydroarc cylinder (biasprm[tag] == TAG) with two activations (P1, P2)."""
+    return _f64(_row(m, lay.m_biasprm, i * lay.n_bias), _TAG_AT) == TAG and _int_at(m, lay.m_actnum, i) == 2
+
+
+@njit(cache=True)
+def act_dyn_at(m, d, i, lay):
+    """mjcb_act_dyn on raw addresses: writes dP1/dt, dP2/dt of cylinder i into d->act_dot.
+
+    actdim = 2, so MuJoCo ignores the return value; other actuators are left alone (return 0).
+    """
+    if not _is_cylinder(m, i, lay):
+        return 0.0
+    p = _row(m, lay.m_dynprm, i * lay.n_dyn)
+    b = _row(m, lay.m_biasprm, i * lay.n_bias)
+    adr = _int_at(m, lay.m_actadr, i)
+    out = _int_at(m, lay.m_outadr, i)  # MuJoCo 4: length/velocity are per force output
+    act = _row(d, lay.d_act, adr)
+    dP1, dP2 = pressure_rates(
+        _f64(_row(d, lay.d_ctrl, 0), i), _f64(act, 0), _f64(act, 1),
+        _f64(_row(d, lay.d_length, out), 0) - _f64(p, _DYN_L0), _f64(_row(d, lay.d_velocity, out), 0),
+        _f64(p, _DYN_A1), _f64(p, _DYN_A2), _f64(p, _DYN_Vh1), _f64(p, _DYN_Vh2),
+        _f64(p, _DYN_kq1), _f64(p, _DYN_kq2), _f64(p, _DYN_beta_e), _f64(p, _DYN_Ps),
+        _f64(p, _DYN_Pr), _f64(b, _BIAS_P_vapour), _f64(b, _BIAS_dP_laminar), _f64(b, _BIAS_u_max))
+    act_dot = _row(d, lay.d_act_dot, adr)
+    _store_f64(act_dot, dP1)
+    _store_f64(act_dot + 8, dP2)
+    return 0.0
+
+
+@njit(cache=True)
+def act_bias_at(m, d, i, lay):
+    """mjcb_act_bias on raw addresses: A1 P1 - A2 P2 at the next-step pressures act + h act_dot,
+    less the seal friction (see hydroarc_mj.callbacks for why the next-step pressures)."""
+    if not _is_cylinder(m, i, lay):
+        return 0.0
+    b = _row(m, lay.m_biasprm, i * lay.n_bias)
+    adr = _int_at(m, lay.m_actadr, i)
+    out = _int_at(m, lay.m_outadr, i)
+    h = _load_f64(m + lay.m_timestep)
+    act = _row(d, lay.d_act, adr)
+    act_dot = _row(d, lay.d_act_dot, adr)
+    P1 = _f64(act, 0) + h * _f64(act_dot, 0)
+    P2 = _f64(act, 1) + h * _f64(act_dot, 1)
+    return (cylinder_force(P1, P2, _f64(b, _BIAS_A1), _f64(b, _BIAS_A2))
+            - seal_friction(_f64(_row(d, lay.d_velocity, out), 0), _f64(b, _BIAS_coulomb),
+                            _f64(b, _BIAS_coulomb_velocity)))
+
+
+MJF_ACT = types.float64(types.voidptr, types.voidptr, types.intc)
+
+
+def compile_callbacks(layout: Layout):
+    """(act_dyn, act_bias) numba cfuncs for this layout; install their ``.ctypes``."""
+    lay = layout
+
+    @cfunc(MJF_ACT, nopython=True)
+    def act_dyn(m, d, i):
+        return act_dyn_at(_address_of(m), _address_of(d), i, lay)
+
+    @cfunc(MJF_ACT, nopython=True)
+    def act_bias(m, d, i):
+        return act_bias_at(_address_of(m), _address_of(d), i, lay)
+
+    return act_dyn, act_bias
+
+
+def call(cb, m: mujoco.MjModel, d: mujoco.MjData, i: int) -> float:
+    """Call a compiled callback on a model and data from Python (what MuJoCo does; for tests)."""
+    return cb.ctypes(ctypes.c_void_p(m._address), ctypes.c_void_p(d._address), int(i))

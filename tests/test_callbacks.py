@@ -1,0 +1,271 @@
+"""The native hydraulic callbacks (hydroarc_mj.callbacks, hydroarc_mj.native).
+
+The pure-Python callbacks they replaced live on here only, as the oracle: same equations
+(hydraulics.pressure_rates / cylinder_force / seal_friction), fields read through the bindings.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+
+import mujoco
+import numpy as np
+import pytest
+
+from hydroarc_mj import callbacks, native
+from hydroarc_mj.hydraulics import TAG, cylinder_force, pressure_rates, seal_friction
+from hydroarc_mj.model import ModelIds, build_model
+from hydroarc_mj.plant import HydraulicArm
+
+
+# ----------------------------------------------------------------------------- the oracle
+def oracle_act_dyn(m, d, i):
+    b = m.actuator_biasprm[i]
+    if b[9] != TAG:
+        return 0.0
+    p = m.actuator_dynprm[i]
+    adr, out = m.actuator_actadr[i], m.actuator_outadr[i]
+    dP1, dP2 = pressure_rates(d.ctrl[i], d.act[adr], d.act[adr + 1], d.actuator_length[out] - p[9],
+                              d.actuator_velocity[out], p[0], p[1], p[2], p[3], p[4], p[5], p[6],
+                              p[7], p[8], b[2], b[3], b[4])
+    d.act_dot[adr] = dP1
+    d.act_dot[adr + 1] = dP2
+    return 0.0
+
+
+def oracle_act_bias(m, d, i):
+    b = m.actuator_biasprm[i]
+    if b[9] != TAG:
+        return 0.0
+    adr, h = m.actuator_actadr[i], m.opt.timestep
+    P1 = d.act[adr] + h * d.act_dot[adr]
+    P2 = d.act[adr + 1] + h * d.act_dot[adr + 1]
+    return cylinder_force(P1, P2, b[0], b[1]) - seal_friction(d.actuator_velocity[m.actuator_outadr[i]], b[5], b[6])
+
+
+@pytest.fixture(autouse=True)
+def _restore_callbacks():
+    yield
+    callbacks.install()
+
+
+def random_state(m, ids, rng, d):
+    """Anywhere in the joint range, pressures from below vapour to above supply, commands past u_max."""
+    mujoco.mj_resetData(m, d)
+    lo, hi = m.jnt_range[ids.joints].T
+    d.qpos[ids.qpos] = rng.uniform(lo, hi)
+    d.qvel[ids.dof] = rng.normal(0.0, 0.5, 3)
+    P = rng.uniform(-0.2e6, 8e6, 6)
+    P[rng.random(6) < 0.2] = m.actuator_biasprm[0, 2]  # some chambers at the cavitation floor
+    d.act[np.r_[ids.actadr, ids.actadr + 1]] = P
+    d.ctrl[ids.actuators] = rng.uniform(-12.0, 12.0, 3)
+
+
+@pytest.fixture(scope="module")
+def arm_model(params):
+    m = build_model(params, payload=12.0)
+    return m, ModelIds(m)
+
+
+def test_native_matches_python_oracle_at_random_states(arm_model):
+    """act_dot and force, called directly and through mj_forward: bit-identical to the oracle."""
+    m, ids = arm_model
+    dyn, bias = callbacks.compiled()
+    d, e = mujoco.MjData(m), mujoco.MjData(m)
+    rng = np.random.default_rng(3)
+    callbacks.install()
+    for _ in range(50):
+        random_state(m, ids, rng, d)
+        mujoco.mj_forward(m, d)  # native callbacks, inside MuJoCo
+        e.qpos[:], e.qvel[:], e.act[:], e.ctrl[:] = d.qpos, d.qvel, d.act, d.ctrl
+        with callbacks.suspended():
+            mujoco.mj_forward(m, e)  # lengths and velocities, no callbacks
+        expect_force = []
+        for i in ids.actuators:
+            oracle_act_dyn(m, e, i)
+            expect_force.append(oracle_act_bias(m, e, i))
+        np.testing.assert_array_equal(d.act_dot, e.act_dot)
+        # actuator_force = bias (gain 0) for the hydroarc actuators
+        np.testing.assert_array_equal(d.actuator_force[ids.actuators], expect_force)
+        # and the cfuncs called directly on the same state
+        e.act_dot[:] = 0.0
+        for k, i in enumerate(ids.actuators):
+            assert native.call(dyn, m, e, i) == 0.0
+            assert native.call(bias, m, e, i) == expect_force[k]
+        np.testing.assert_array_equal(e.act_dot, d.act_dot)
+        assert np.all(d.act_dot != 0.0) or np.any(d.act <= m.actuator_biasprm[0, 2])
+
+
+def test_oracle_states_exercise_every_branch(arm_model):
+    """The random states above hit saturation, both valve directions and the cavitation floor."""
+    m, ids = arm_model
+    rng = np.random.default_rng(3)
+    d = mujoco.MjData(m)
+    seen = dict(sat=False, neg=False, pos=False, floor=False)
+    for _ in range(50):
+        random_state(m, ids, rng, d)
+        u = d.ctrl[ids.actuators]
+        seen["sat"] |= bool(np.any(np.abs(u) > m.actuator_biasprm[0, 4]))
+        seen["neg"] |= bool(np.any(u < 0))
+        seen["pos"] |= bool(np.any(u > 0))
+        seen["floor"] |= bool(np.any(d.act <= m.actuator_biasprm[0, 2]))
+    assert all(seen.values()), seen
+
+
+def run_alone(arm, commands):
+    out = []
+    for u in commands:
+        arm.step(u, 3)
+        out.append(np.r_[arm.data.qpos, arm.data.qvel, arm.data.act, arm.data.actuator_force])
+    return np.array(out)
+
+
+def test_two_arms_interleaved_equal_each_alone(params):
+    """Different payload, bulk modulus, friction and plant step: no state or parameter leaks."""
+    pa = params
+    pb = params.replace(beta_e=0.6 * params.beta_e, coulomb_friction=(300.0, 500.0, 200.0))
+    rng = np.random.default_rng(7)
+    commands = rng.uniform(-3, 3, (60, 3))
+    make = [lambda: HydraulicArm(payload=0.0, params=pa),
+            lambda: HydraulicArm(payload=40.0, params=pb, timestep=1e-4)]
+    alone = [run_alone(f(), commands) for f in make]
+    a, b = make[0](), make[1]()
+    rows_a, rows_b = [], []
+    for u in commands:
+        a.step(u, 3)
+        b.step(u, 3)
+        rows_a.append(np.r_[a.data.qpos, a.data.qvel, a.data.act, a.data.actuator_force])
+        rows_b.append(np.r_[b.data.qpos, b.data.qvel, b.data.act, b.data.actuator_force])
+    np.testing.assert_array_equal(np.array(rows_a), alone[0])
+    np.testing.assert_array_equal(np.array(rows_b), alone[1])
+    assert np.max(np.abs(alone[0] - alone[1])) > 1.0  # the two arms really differ
+
+
+def test_timestep_is_read_from_the_model(params):
+    """act_bias uses act + h act_dot with this model's h: changing opt.timestep changes the force."""
+    m = build_model(params, payload=5.0)
+    ids = ModelIds(m)
+    d = mujoco.MjData(m)
+    random_state(m, ids, np.random.default_rng(1), d)
+    callbacks.install()
+    mujoco.mj_forward(m, d)
+    f1 = d.actuator_force[ids.actuators].copy()
+    m.opt.timestep *= 2
+    mujoco.mj_forward(m, d)
+    adr = ids.actadr
+    b = m.actuator_biasprm[ids.actuators]
+    dP = b[:, 0] * d.act_dot[adr] - b[:, 1] * d.act_dot[adr + 1]
+    np.testing.assert_allclose(d.actuator_force[ids.actuators] - f1, 0.5 * m.opt.timestep * dP, rtol=1e-6)
+
+
+def test_build_model_while_installed(params):
+    callbacks.install()
+    m = build_model(params, payload=5.0)
+    assert m.nu == 3 and callbacks.installed()
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, 10)
+    assert np.all(np.isfinite(d.act))
+
+
+def test_suspended_is_why_a_python_callback_does_not_break_compiles(params):
+    """A Python act_dyn installed by someone else breaks a bare compile; build_model suspends it."""
+    from hydroarc_mj.model import SCENE_XML
+
+    mujoco.set_mjcb_act_dyn(oracle_act_dyn)
+    mujoco.set_mjcb_act_bias(oracle_act_bias)
+    with pytest.raises(ValueError):
+        mujoco.MjModel.from_xml_path(str(SCENE_XML))
+    build_model(params)
+    assert mujoco.get_mjcb_act_dyn() is oracle_act_dyn and mujoco.get_mjcb_act_bias() is oracle_act_bias
+    assert not callbacks.installed()
+    callbacks.install()
+    assert callbacks.installed() and mujoco.get_mjcb_act_dyn() is callbacks.act_dyn
+    with callbacks.suspended():
+        assert mujoco.get_mjcb_act_dyn() is None and not callbacks.installed()
+    assert callbacks.installed()
+
+
+OTHER_XML = """
+<mujoco><option timestep="0.001"/><worldbody><body><joint name="j" type="slide" damping="1"/>
+<geom size=".1" mass="1"/></body></worldbody>
+<actuator>
+  <general name="one" joint="j" dyntype="user" actdim="1" gainprm="2" biastype="user" biasprm="0 0 0 0 0 0 0 0 0 0"/>
+  <general name="two" joint="j" dyntype="user" actdim="2" gainprm="3" biastype="user"/>
+</actuator></mujoco>
+"""
+
+
+def test_other_user_actuators_are_left_alone(params):
+    """Untagged user-dyntype actuators of another model: zero rates, zero bias, nothing written."""
+    callbacks.install()
+    m = mujoco.MjModel.from_xml_string(OTHER_XML)
+    d = mujoco.MjData(m)
+    d.act[:] = (0.5, 1.5, -2.5)
+    d.ctrl[:] = (1.0, 2.0)
+    arm = HydraulicArm(payload=0.0, params=params)
+    for _ in range(20):
+        mujoco.mj_step(m, d)
+        arm.step((1.0, -1.0, 0.5))
+    np.testing.assert_array_equal(d.act, (0.5, 1.5, -2.5))
+    np.testing.assert_array_equal(d.act_dot, 0.0)
+    # MuJoCo's force is gain * (last) activation for a dynamic actuator; the bias (ours) adds nothing
+    np.testing.assert_array_equal(d.actuator_force, (2 * 0.5, 3 * -2.5))
+    # a hydroarc model with its tag cleared is left alone as well
+    m2 = build_model(params)
+    m2.actuator_biasprm[:, 9] = 0.0
+    d2 = mujoco.MjData(m2)
+    d2.act[:] = 1e6
+    d2.ctrl[:] = 5.0
+    mujoco.mj_step(m2, d2, 5)
+    np.testing.assert_array_equal(d2.act, 1e6)
+    np.testing.assert_array_equal(d2.actuator_force, 0.0)
+
+
+def test_layout_offsets_hold_for_the_arm_model(arm_model):
+    """The offsets measured on the probes point at the arm's own arrays (a third, larger model)."""
+    m, _ = arm_model
+    d = mujoco.MjData(m)
+    lay = native.find_layout()
+    word = lambda base, off: ctypes.c_uint64.from_address(base + off).value
+    for key, field in native.MODEL_FIELDS.items():
+        assert word(m._address, getattr(lay, key)) == getattr(m, field).ctypes.data, field
+    for key, field in native.DATA_FIELDS.items():
+        assert word(d._address, getattr(lay, key)) == getattr(d, field).ctypes.data, field
+    assert ctypes.c_double.from_address(m._address + lay.m_timestep).value == m.opt.timestep
+    assert (lay.n_dyn, lay.n_bias) == (m.actuator_dynprm.shape[1], m.actuator_biasprm.shape[1])
+
+
+def test_layout_scan_rules():
+    """Matches must be one run of adjacent words (zero-size arrays share the next array's address);
+    anything else is refused rather than guessed."""
+    assert native._last_of_run("f", np.array([16, 24, 32])) == 32
+    with pytest.raises(native.LayoutError, match="non-adjacent"):
+        native._last_of_run("f", np.array([16, 40]))
+    with pytest.raises(native.LayoutError, match="does not appear"):
+        native._last_of_run("f", np.array([], dtype=int))
+
+
+def test_native_step_is_cheaper_than_python_callbacks(params):
+    """The point of the change: measured 2.2 vs 25 us per plant step (2 cores, noisy); asserted 4x."""
+    arm = HydraulicArm(payload=0.0, params=params)
+    m, d = arm.model, arm.data
+
+    def per_step():
+        best = np.inf
+        for _ in range(5):
+            t0 = time.perf_counter()
+            mujoco.mj_step(m, d, 400)
+            best = min(best, time.perf_counter() - t0)
+        return best / 400
+
+    arm.reset()
+    d.ctrl[:] = (0.5, -0.5, 0.2)
+    callbacks.install()
+    fast = per_step()
+    arm.reset()
+    d.ctrl[:] = (0.5, -0.5, 0.2)
+    mujoco.set_mjcb_act_dyn(oracle_act_dyn)
+    mujoco.set_mjcb_act_bias(oracle_act_bias)
+    slow = per_step()
+    assert fast < 0.25 * slow, (fast, slow)
