@@ -9,6 +9,20 @@ from numba import njit
 from hydroarc_mj.hydraulics import signed_root
 
 
+def gain(name: str, value, shape: tuple, allow_negative: bool = False):
+    """A controller gain as a float array of the given shape, or a ValueError naming it."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"controller option {name} must be numbers of shape {shape}; got {value!r}") from None
+    if arr.shape != shape:
+        raise ValueError(f"controller option {name} must have shape {shape}; got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or (not allow_negative and np.any(arr < 0)):
+        rng = "finite" if allow_negative else "finite and >= 0"
+        raise ValueError(f"controller option {name} must be {rng}; got {arr.tolist()}")
+    return arr if shape else float(arr)
+
+
 @njit(cache=True)
 def project_rate(theta, rate, lo, hi):
     """Yao & Tomizuka's discontinuous projection, per component: no update past a bound."""

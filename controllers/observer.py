@@ -28,13 +28,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.dynamics import cylinder_geometry, rigid_body_terms, solve3
+from hydroarc_mj.dynamics import rigid_body_terms, solve3
 from hydroarc_mj.trajectory import reference_eval
 
 from . import register
-from .arc_core import step1_regressor, virtual_control_rate
+from .arc_core import step1_errors, virtual_control_rate
 from .base import Controller, Measurement
-from .common import HydraulicNominal, compressibility_flow, integrate_projected, valve_command
+from .common import HydraulicNominal, compressibility_flow, gain, integrate_projected, project_rate, valve_command
+
 
 THETA_NAMES = ("m_L", "T_swing", "T_boom", "T_stick")
 THETA_MIN = np.array([0.0, -200.0, -200.0, -200.0])   # ARM_SPEC section 4
@@ -70,6 +71,12 @@ def observer_accel(chain, q, qd, ydr, P_L, theta_bar, Ko, dt):
     so that the high observer gains that the friction needs stay stable at 1 kHz.
     """
     Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
+    return _observer_accel_terms(Mc, ML, Cc, CL, Gc, GL, dx, qd, ydr, P_L, theta_bar, Ko, dt)
+
+
+@njit(cache=True, inline='always')
+def _observer_accel_terms(Mc, ML, Cc, CL, Gc, GL, dx, qd, ydr, P_L, theta_bar, Ko, dt):
+    """observer_accel from the rigid-body terms at (q, qd) (computed once per sample by the caller)."""
     m = theta_bar[0]
     eo2 = qd - ydr
     rhs = np.empty(3)
@@ -93,6 +100,22 @@ def observer_accel(chain, q, qd, ydr, P_L, theta_bar, Ko, dt):
     return yddr, w, eo2
 
 
+@njit(cache=True, inline='always')
+def _step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1):
+    """arc_core.step1_regressor from the rigid-body terms at (q, qd): phi2 (3, 4) and z2."""
+    z1, z2, qr1, qr2 = step1_errors(q, qd, r0, r1, r2, k1)
+    phi = np.zeros((3, 4))
+    for i in range(3):
+        Mq = 0.0
+        Cq = 0.0
+        for j in range(3):
+            Mq += ML[i, j] * qr2[j]
+            Cq += CL[i, j] * qr1[j]
+        phi[i, 0] = -(Mq + Cq + GL[i])
+        phi[i, i + 1] = 1.0
+    return phi, z2
+
+
 class ObserverARC(Controller):
     name = "observer"
     theta_names = THETA_NAMES + tuple("obs_" + n for n in THETA_NAMES)
@@ -100,17 +123,21 @@ class ObserverARC(Controller):
     def __init__(self, nominal, reference, dt, k1=PAPER_GAINS["k1"], K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"],
                  Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"], ko1=PAPER_GAINS["ko1"], Ko2=PAPER_GAINS["Ko2"],
                  kos=ROBUST_GAINS["kos"], Gamma=(GAMMA_MASS,) + GAMMA_T, Gamma_o=PAPER_GAINS["Gamma_o"],
-                 theta0=(0.0, 0.0, 0.0, 0.0), adapt=True):
+                 theta0=(0.0, 0.0, 0.0, 0.0), adapt=True, model_compensation=True):
+        """Gains default to the paper's with the documented changes. ``adapt=False`` freezes every estimate
+        and ``model_compensation=False`` drops the calculable dP^_Ld/dt of eq. (21): ablations."""
         super().__init__(nominal, reference, dt)
         self.chain = nominal.dynamics.chain
         self.hyd = HydraulicNominal(nominal.params)
-        self.k1 = float(k1)
-        self.K2, self.K3, self.Ks2, self.ks3 = (np.asarray(v, float) for v in (K2, K3, Ks2, ks3))
-        self.ko1 = float(ko1)
-        self.Ko2, self.kos = np.asarray(Ko2, float), np.asarray(kos, float)
-        self.Gamma = np.asarray(Gamma, float) * (1.0 if adapt else 0.0)
-        self.Gamma_o = np.asarray(Gamma_o, float) * (1.0 if adapt else 0.0)
-        self.theta0 = np.clip(np.asarray(theta0, float), THETA_MIN, THETA_MAX)
+        self.k1 = gain("k1", k1, ())
+        self.K2, self.K3, self.Ks2, self.ks3 = (gain(n, v, (3,)) for n, v in
+                                                (("K2", K2), ("K3", K3), ("Ks2", Ks2), ("ks3", ks3)))
+        self.ko1 = gain("ko1", ko1, ())
+        self.Ko2, self.kos = gain("Ko2", Ko2, (3,)), gain("kos", kos, (3,))
+        self.Gamma = gain("Gamma", Gamma, (4,)) * (1.0 if adapt else 0.0)
+        self.Gamma_o = gain("Gamma_o", Gamma_o, (4,)) * (1.0 if adapt else 0.0)
+        self.theta0 = np.clip(gain("theta0", theta0, (4,), allow_negative=True), THETA_MIN, THETA_MAX)
+        self.rate_gain = 1.0 if model_compensation else 0.0
         self._ref = np.empty((4, 3))
         self._ref_args = reference.args()
 
@@ -130,44 +157,60 @@ class ObserverARC(Controller):
         return np.column_stack([lo, hi])
 
     def update(self, t, meas: Measurement):
+        # The whole law is one compiled call (_observer_update): each call from Python into numba
+        # unboxes the chain's arrays, which cost more than several of the law's pieces.
         h = self.hyd
         q, qd = np.asarray(meas.q, float), np.asarray(meas.qd, float)
-        P_L = h.A1 * meas.P1 - h.A2 * meas.P2
-        reference_eval(t, *self._ref_args, self._ref)
-        r0, r1, r2, r3 = self._ref
-        # observer, eqs. (14)-(18)
-        eo1 = q - self.y
-        ydr = self.ydr
-        yddr, w, eo2 = observer_accel(self.chain, q, qd, ydr, P_L, self.theta_bar, self.Ko2 + self.kos, self.dt)
-        # step 1 adaptation function tau_2 = phi_2' z2 (measured velocity)
-        phi2, z2 = step1_regressor(self.chain, q, qd, r0, r1, r2, self.k1)
-        theta_rate = self.Gamma * (phi2.T @ z2)
-        # eq. (24) with phi^_3 = 0 for m_L, T_n (beta_e known): the rate is known before P^_Ld is used
-        theta_rate_proj = theta_rate.copy()
-        for i in range(4):
-            if (self.theta[i] >= THETA_MAX[i] and theta_rate[i] > 0) or (self.theta[i] <= THETA_MIN[i] and theta_rate[i] < 0):
-                theta_rate_proj[i] = 0.0
-        # P^_Ld and its exact time derivative along (qd, yddot_r, theta^-dot, reference)
-        PLd, PLd_rate = virtual_control_rate(self.chain, q, ydr, self.theta, r0, r1, r2, qd, yddr,
-                                             theta_rate_proj, r1, r2, r3, self.k1, self.K2, self.Ks2)
-        x, dx = cylinder_geometry(self.chain, q)
-        J = np.diag(dx).copy()
-        z3 = P_L - PLd
-        Q0 = compressibility_flow(x, J * qd, h.A1, h.A2, h.Vh1, h.Vh2)
-        QLd = Q0 + (PLd_rate - J * z2) / h.beta_e - (self.K3 + self.ks3) * z3 / h.beta_e
-        u = valve_command(QLd, meas.P1, meas.P2, x, *h.args())
-        # state updates (forward Euler at the controller rate)
-        self.theta = integrate_projected(self.theta, theta_rate, THETA_MIN, THETA_MAX, self.dt)
-        obs_rate = np.empty(4)
-        obs_rate[0] = -self.Gamma_o[0] * (w @ eo2)
-        obs_rate[1:] = self.Gamma_o[1:] * eo2
-        self.theta_bar = integrate_projected(self.theta_bar, obs_rate, THETA_MIN, THETA_MAX, self.dt)
-        # The observer is integrated in the states (y, ydot_r): d/dt ydot_r = yddot_r exactly (eq. 14),
-        # and ydot = ydot_r + k_o1 e_o1. Integrating (y, ydot) by Euler instead leaves a velocity bias of
-        # about k_o1 dt qdd / (2 rate), 0.07 rad/s here; this form has none.
-        self.y = self.y + self.dt * (ydr + self.ko1 * eo1)
-        self.ydr = ydr + self.dt * yddr
-        return u
+        P1, P2 = np.asarray(meas.P1, float), np.asarray(meas.P2, float)
+        return _observer_update(self.chain, t, self._ref_args, q, qd, P1, P2, self.theta, self.theta_bar,
+                                self.y, self.ydr, self.k1, self.K2, self.K3, self.Ks2, self.ks3, self.ko1,
+                                self.Ko2, self.kos, self.Gamma, self.Gamma_o, self.dt, h.A1, h.A2, h.Vh1,
+                                h.Vh2, h.kq1, h.kq2, h.beta_e, h.Ps, h.Pr, h.dP_laminar, h.u_max, self.rate_gain)
+
+
+@njit(cache=True)
+def _observer_update(chain, t, ref_args, q, qd, P1, P2, theta, theta_bar, y, ydr, k1, K2, K3, Ks2, ks3, ko1,
+                     Ko2, kos, Gamma, Gamma_o, dt, A1, A2, Vh1, Vh2, kq1, kq2, beta_e, Ps, Pr, dp_lam, u_max,
+                     rate_gain):
+    """One sample of ObserverARC.update: returns u and advances theta, theta_bar, y, ydr in place."""
+    P_L = A1 * P1 - A2 * P2
+    ref = np.empty((4, 3))
+    q0, dq, V, Ta, T, t_rest, t_dwell, t_end_rest, cycles = ref_args
+    reference_eval(t, q0, dq, V, Ta, T, t_rest, t_dwell, t_end_rest, cycles, ref)
+    r0, r1, r2, r3 = ref[0], ref[1], ref[2], ref[3]
+    # observer, eqs. (14)-(18)
+    eo1 = q - y
+    # one evaluation of the rigid-body terms at (q, qd) serves the observer, step 1 and the geometry
+    Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
+    yddr, w, eo2 = _observer_accel_terms(Mc, ML, Cc, CL, Gc, GL, dx, qd, ydr, P_L, theta_bar, Ko2 + kos, dt)
+    # step 1 adaptation function tau_2 = phi_2' z2 (measured velocity)
+    phi2, z2 = _step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1)
+    # the products by BLAS, as numpy evaluates them: results stay bit for bit those of the numpy form
+    theta_rate = Gamma * (phi2.T @ z2)
+    # eq. (24) with phi^_3 = 0 for m_L, T_n (beta_e known): the rate is known before P^_Ld is used
+    theta_rate_proj = project_rate(theta, theta_rate, THETA_MIN, THETA_MAX)
+    # P^_Ld and its exact time derivative along (qd, yddot_r, theta^-dot, reference)
+    PLd, PLd_rate = virtual_control_rate(chain, q, ydr, theta, r0, r1, r2, qd, yddr, theta_rate_proj, r1, r2,
+                                         r3, k1, K2, Ks2)
+    J = np.empty(3)
+    for i in range(3):
+        J[i] = dx[i, i]
+    z3 = P_L - PLd
+    Q0 = compressibility_flow(x, J * qd, A1, A2, Vh1, Vh2)
+    QLd = Q0 + (rate_gain * PLd_rate - J * z2) / beta_e - (K3 + ks3) * z3 / beta_e
+    u = valve_command(QLd, P1, P2, x, A1, A2, Vh1, Vh2, kq1, kq2, beta_e, Ps, Pr, dp_lam, u_max)
+    # state updates (forward Euler at the controller rate)
+    theta[:] = integrate_projected(theta, theta_rate, THETA_MIN, THETA_MAX, dt)
+    obs_rate = np.empty(4)
+    obs_rate[0] = -Gamma_o[0] * (w @ eo2)
+    obs_rate[1:] = Gamma_o[1:] * eo2
+    theta_bar[:] = integrate_projected(theta_bar, obs_rate, THETA_MIN, THETA_MAX, dt)
+    # The observer is integrated in the states (y, ydot_r): d/dt ydot_r = yddot_r exactly (eq. 14),
+    # and ydot = ydot_r + k_o1 e_o1. Integrating (y, ydot) by Euler instead leaves a velocity bias of
+    # about k_o1 dt qdd / (2 rate), 0.07 rad/s here; this form has none.
+    y[:] = y + dt * (ydr + ko1 * eo1)
+    ydr[:] = ydr + dt * yddr
+    return u
 
 
 @register("observer")

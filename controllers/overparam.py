@@ -28,14 +28,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.dynamics import cylinder_geometry, det_adj_terms, mass_matrix_terms, rigid_body_terms
+from hydroarc_mj.dynamics import det_adj_terms, mass_matrix_terms, rigid_body_terms
 from hydroarc_mj.trajectory import reference_eval
 
 from . import register
-from .arc_core import CS_STEP, step1_regressor, virtual_control_rate
+from .arc_core import CS_STEP, virtual_control_rate
 from .base import Controller, Measurement
-from .common import HydraulicNominal, compressibility_flow, integrate_projected, project_rate, valve_command
-from .observer import GAMMA_T, ROBUST_GAINS, THETA_MAX, THETA_MIN, THETA_NAMES
+from .common import HydraulicNominal, gain, compressibility_flow, integrate_projected, project_rate, valve_command
+from .observer import GAMMA_T, ROBUST_GAINS, THETA_MAX, THETA_MIN, THETA_NAMES, _step1_regressor_terms
 
 M_MAX = THETA_MAX[0]
 T_MAX = THETA_MAX[1]
@@ -66,6 +66,12 @@ def adjugate_model(chain, q, qd):
     dI/dt coefficients by complex step along qd (exact).
     """
     Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
+    return _adjugate_terms(chain, q, qd, Mc, ML, Cc, CL, Gc, GL)
+
+
+@njit(cache=True, inline='always')
+def _adjugate_terms(chain, q, qd, Mc, ML, Cc, CL, Gc, GL):
+    """adjugate_model from the rigid-body terms at (q, qd) (computed once per sample by the caller)."""
     I, Mbar = det_adj_terms(Mc, ML)
     h = CS_STEP
     qc = q + 1j * h * qd
@@ -122,11 +128,12 @@ class OverparamARC(Controller):
         super().__init__(nominal, reference, dt)
         self.chain = nominal.dynamics.chain
         self.hyd = HydraulicNominal(nominal.params)
-        self.k1 = float(k1)
-        self.K2, self.K3, self.Ks2, self.ks3 = (np.asarray(v, float) for v in (K2, K3, Ks2, ks3))
-        self.Gamma_theta = np.asarray(Gamma_theta, float) * (1.0 if adapt else 0.0)
-        self.Gamma_beta = np.asarray(Gamma_beta, float) * (1.0 if adapt else 0.0)
-        self.theta0 = np.clip(np.asarray(theta0, float), THETA_MIN, THETA_MAX)
+        self.k1 = gain("k1", k1, ())
+        self.K2, self.K3, self.Ks2, self.ks3 = (gain(n, v, (3,)) for n, v in
+                                                (("K2", K2), ("K3", K3), ("Ks2", Ks2), ("ks3", ks3)))
+        self.Gamma_theta = gain("Gamma_theta", Gamma_theta, (4,)) * (1.0 if adapt else 0.0)
+        self.Gamma_beta = gain("Gamma_beta", Gamma_beta, (12,)) * (1.0 if adapt else 0.0)
+        self.theta0 = np.clip(gain("theta0", theta0, (4,), allow_negative=True), THETA_MIN, THETA_MAX)
         self._ref = np.empty((4, 3))
         self._ref_args = reference.args()
 
@@ -144,33 +151,55 @@ class OverparamARC(Controller):
         return np.column_stack([np.concatenate([THETA_MIN, BETA_MIN]), np.concatenate([THETA_MAX, BETA_MAX])])
 
     def update(self, t, meas: Measurement):
+        # The whole law is one compiled call (_overparam_update): each call from Python into numba
+        # unboxes the chain's arrays, which cost more than several of the law's pieces.
         h = self.hyd
         q, qd = np.asarray(meas.q, float), np.asarray(meas.qd, float)
-        P_L = h.A1 * meas.P1 - h.A2 * meas.P2
-        reference_eval(t, *self._ref_args, self._ref)
-        r0, r1, r2, r3 = self._ref
-        phi2, z2 = step1_regressor(self.chain, q, qd, r0, r1, r2, self.k1)
-        theta_rate = project_rate(self.theta, self.Gamma_theta * (phi2.T @ z2), THETA_MIN, THETA_MAX)
-        z0 = np.zeros(3)
-        args = (self.k1, self.K2, self.Ks2)
-        # D = dP/dq qd + dP/dtheta theta-dot + dP/dt ; W = dP/dqd (exact, complex step)
-        PLd, D = virtual_control_rate(self.chain, q, qd, self.theta, r0, r1, r2, qd, z0, theta_rate, r1, r2, r3, *args)
-        W = np.empty((3, 3))
-        for j in range(3):
-            e = np.zeros(3)
-            e[j] = 1.0
-            W[:, j] = virtual_control_rate(self.chain, q, qd, self.theta, r0, r1, r2, z0, e, np.zeros(4),
-                                           z0, z0, z0, *args)[1]
-        x, dx = cylinder_geometry(self.chain, q)
-        J = np.diag(dx).copy()
-        z3 = P_L - PLd
-        I, Idot, CG, Mbar = adjugate_model(self.chain, q, qd)
-        a, phi3 = step2_overparam(I, Idot, CG, Mbar, self.beta, W, D, J * P_L, J * z2, z3, self.K3, self.ks3)
-        Q0 = compressibility_flow(x, J * qd, h.A1, h.A2, h.Vh1, h.Vh2)
-        u = valve_command(Q0 + a / h.beta_e, meas.P1, meas.P2, x, *h.args())
-        self.theta = integrate_projected(self.theta, theta_rate, THETA_MIN, THETA_MAX, self.dt)
-        self.beta = integrate_projected(self.beta, self.Gamma_beta * (phi3.T @ z3), BETA_MIN, BETA_MAX, self.dt)
-        return u
+        P1, P2 = np.asarray(meas.P1, float), np.asarray(meas.P2, float)
+        return _overparam_update(self.chain, t, self._ref_args, q, qd, P1, P2, self.theta, self.beta, self.k1,
+                                 self.K2, self.K3, self.Ks2, self.ks3, self.Gamma_theta, self.Gamma_beta, self.dt,
+                                 h.A1, h.A2, h.Vh1, h.Vh2, h.kq1, h.kq2, h.beta_e, h.Ps, h.Pr, h.dP_laminar,
+                                 h.u_max)
+
+
+@njit(cache=True)
+def _overparam_update(chain, t, ref_args, q, qd, P1, P2, theta, beta, k1, K2, K3, Ks2, ks3, Gamma_theta,
+                      Gamma_beta, dt, A1, A2, Vh1, Vh2, kq1, kq2, beta_e, Ps, Pr, dp_lam, u_max):
+    """One sample of OverparamARC.update: returns u and advances theta, beta in place."""
+    P_L = A1 * P1 - A2 * P2
+    ref = np.empty((4, 3))
+    q0, dq, V, Ta, T, t_rest, t_dwell, t_end_rest, cycles = ref_args
+    reference_eval(t, q0, dq, V, Ta, T, t_rest, t_dwell, t_end_rest, cycles, ref)
+    r0, r1, r2, r3 = ref[0], ref[1], ref[2], ref[3]
+    # one evaluation of the rigid-body terms at (q, qd) serves step 1, the adjugate model and the geometry
+    Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
+    phi2, z2 = _step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1)
+    # the products by numpy's BLAS, as numpy evaluates them (the overparametrizing law amplifies
+    # round-off, see tests/test_regression.py)
+    theta_rate = project_rate(theta, Gamma_theta * (phi2.T @ z2), THETA_MIN, THETA_MAX)
+    z0 = np.zeros(3)
+    # D = dP/dq qd + dP/dtheta theta-dot + dP/dt ; W = dP/dqd (exact, complex step)
+    PLd, D = virtual_control_rate(chain, q, qd, theta, r0, r1, r2, qd, z0, theta_rate, r1, r2, r3, k1, K2, Ks2)
+    W = np.empty((3, 3))
+    e = np.zeros(3)
+    th0 = np.zeros(4)
+    for j in range(3):
+        e[:] = 0.0
+        e[j] = 1.0
+        _, col = virtual_control_rate(chain, q, qd, theta, r0, r1, r2, z0, e, th0, z0, z0, z0, k1, K2, Ks2)
+        for i in range(3):
+            W[i, j] = col[i]
+    J = np.empty(3)
+    for i in range(3):
+        J[i] = dx[i, i]
+    z3 = P_L - PLd
+    I, Idot, CG, Mbar = _adjugate_terms(chain, q, qd, Mc, ML, Cc, CL, Gc, GL)
+    a, phi3 = step2_overparam(I, Idot, CG, Mbar, beta, W, D, J * P_L, J * z2, z3, K3, ks3)
+    Q0 = compressibility_flow(x, J * qd, A1, A2, Vh1, Vh2)
+    u = valve_command(Q0 + a / beta_e, P1, P2, x, A1, A2, Vh1, Vh2, kq1, kq2, beta_e, Ps, Pr, dp_lam, u_max)
+    theta[:] = integrate_projected(theta, theta_rate, THETA_MIN, THETA_MAX, dt)
+    beta[:] = integrate_projected(beta, Gamma_beta * (phi3.T @ z3), BETA_MIN, BETA_MAX, dt)
+    return u
 
 
 @register("overparam")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from . import callbacks
 from .dynamics import ArmDynamics
@@ -33,6 +34,30 @@ def check_command(u, n_joints: int = 3) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"valve command u must be finite; got {arr.tolist()}")
     return arr
+
+
+@njit(cache=True)
+def _put_command(ctrl, idx, u):
+    """ctrl[idx] = u if every u is finite (then True); nothing written otherwise."""
+    for i in range(u.shape[0]):
+        if not np.isfinite(u[i]):
+            return False
+    for i in range(u.shape[0]):
+        ctrl[idx[i]] = u[i]
+    return True
+
+
+@njit(cache=True)
+def _state_ok(qpos, qvel, act, warning_number, warn_idx):
+    """No warning in warn_idx counted and qpos, qvel, act all finite."""
+    for w in warn_idx:
+        if warning_number[w] != 0:
+            return False
+    for arr in (qvel, act, qpos):
+        for i in range(arr.shape[0]):
+            if not np.isfinite(arr[i]):
+                return False
+    return True
 
 
 def holding_pressures(force, params: ArmParams):
@@ -110,11 +135,19 @@ class HydraulicArm:
 
     def step(self, u, n: int = 1) -> None:
         """Hold valve command u [V] (saturated at +-u_max by the plant) for n plant steps."""
-        u = check_command(u)
+        # Fast path for what the closed loop passes (a float (3,) array): the checks are compiled, the
+        # full check_command runs only for other input or to raise its error. Validation order as before:
+        # u first, then n, and nothing is written before both pass.
+        fast = type(u) is np.ndarray and u.dtype == np.float64 and u.shape == (3,)
+        if not fast:
+            u = check_command(u)
         if int(n) != n or n < 1:
+            if fast:
+                check_command(u)
             raise ValueError(f"n must be a positive integer number of plant steps; got {n!r}")
         d = self.data
-        d.ctrl[self.ids.actuators] = u
+        if not _put_command(d.ctrl, self.ids.actuators, u):
+            check_command(u)  # raises: u is not finite
         mujoco.mj_step(self.model, d, int(n))
         # mj_step evaluates the sensors before it integrates; recompute the position and velocity stages
         # so that sensordata (q, qd, L, Ld) is at the same time as the pressures in d.act.
@@ -123,8 +156,12 @@ class HydraulicArm:
 
     def _check_finite(self) -> None:
         d = self.data
-        bad = any(d.warning[w].number for w in self._warn)
-        if bad or not (np.isfinite(d.qvel).all() and np.isfinite(d.act).all() and np.isfinite(d.qpos).all()):
+        # MuJoCo resets the data when it meets a bad qacc/qpos/qvel and only counts a warning: the
+        # counters are checked together with the state (one compiled test, the warning indices cached)
+        idx = self.__dict__.get("_warn_idx")
+        if idx is None:
+            idx = self._warn_idx = np.array([int(w) for w in self._warn], dtype=np.int64)
+        if not _state_ok(d.qpos, d.qvel, d.act, d.warning.number, idx):
             raise SimulationDiverged(d.time, d.qpos, d.qvel, d.act)
 
     # ------------------------------------------------------------------ state (SI units, copies)

@@ -12,8 +12,8 @@ import json
 import time
 from pathlib import Path
 
-import mujoco
 import numpy as np
+from numba import njit
 
 from .cases import Case, get_case
 from .model import DEFAULT_TIMESTEP, build_model
@@ -118,55 +118,94 @@ def simulate(arm: HydraulicArm, controller, reference: ReferenceMotion, duration
     arm.data.qfrc_applied[arm.ids.dof] = np.asarray(disturbance, dtype=float)
     rng = np.random.default_rng(seed)
     n = int(np.floor(duration / control_dt + 1e-9)) + 1
-    log = {k: np.full((n, 3), np.nan) for k in ("q", "q_des", "qd", "qd_des", "u", "P1", "P2", "q_meas")}
+    # one block for the per-sample logs (rows _LOG_ROWS), filled by one compiled call per sample
+    block = np.full((n, len(_LOG_ROWS), 3), np.nan)
     t_log = np.full(n, np.nan)
     k_theta = len(controller.theta_names)
     theta_log = np.full((n, k_theta), np.nan)
-    ref = np.empty((4, 3))
     reference_args = reference.args()
     d, ids = arm.data, arm.ids
+    # q and qd, P1 and P2 each read by one gather into a fresh array per sample (the controller may keep them)
+    sensor_idx = np.concatenate([ids.sensor_q, ids.sensor_qd])
+    act_idx = np.concatenate([ids.actadr, ids.actadr + 1])
+    if noise is not None:
+        # one draw of 12 per sample: the same stream as four draws of 3 in the order q, qd, P1, P2
+        noise_scale = np.repeat([noise.q, noise.qd, noise.P, noise.P], 3)
     pmin = arm.params.P_vapour
+    u_max = arm.params.u_max
     cav = 0
     diverged = None
     t_start = time.perf_counter()
     k = 0
     for k in range(n):
         t = k * control_dt
-        q, qd = d.sensordata[ids.sensor_q].copy(), d.sensordata[ids.sensor_qd].copy()
-        P1, P2 = d.act[ids.actadr].copy(), d.act[ids.actadr + 1].copy()
+        s = d.sensordata[sensor_idx]
+        a = d.act[act_idx]
+        q, qd, P1, P2 = s[:3], s[3:], a[:3], a[3:]
         if noise is not None:
-            meas = Measurement(q + noise.q * rng.standard_normal(3), qd + noise.qd * rng.standard_normal(3),
-                               P1 + noise.P * rng.standard_normal(3), P2 + noise.P * rng.standard_normal(3))
+            y = np.concatenate([s, a]) + noise_scale * rng.standard_normal(12)
+            meas = Measurement(y[0:3], y[3:6], y[6:9], y[9:12])
         else:
             meas = Measurement(q, qd, P1, P2)
         if k == 0:
             controller.reset(t, meas)
         u = np.asarray(controller.update(t, meas), dtype=float)
-        if u.shape != (3,) or not np.all(np.isfinite(u)):
+        flag = -1 if u.shape != (3,) else _record(k, t, q, qd, P1, P2, meas.q, u, reference_args, block,
+                                                 t_log, pmin, u_max)
+        if flag < 0:
             diverged = f"controller {controller.name} returned an invalid command {u!r} at t = {t:.4f} s"
             break
-        u = np.clip(u, -arm.params.u_max, arm.params.u_max)
-        reference_eval(t, *reference_args, ref)
-        t_log[k] = t
-        log["q"][k], log["qd"][k], log["P1"][k], log["P2"][k] = q, qd, P1, P2
-        log["q_des"][k], log["qd_des"][k], log["u"][k], log["q_meas"][k] = ref[0], ref[1], u, meas.q
+        cav += flag
         if k_theta:
             theta_log[k] = controller.theta_hat
-        cav += int(np.any(P1 <= pmin + 1.0) or np.any(P2 <= pmin + 1.0))
         if k == n - 1:
             break
         try:
-            arm.step(u, n_sub)
+            arm.step(block[k, _U], n_sub)
         except SimulationDiverged as exc:
             diverged = str(exc)
             break
     m = k + 1 if diverged is None or np.isfinite(t_log[k]) else k
     wall = time.perf_counter() - t_start
-    return RunResult(case=case_name, controller=controller.name, t=t_log[:m], q=log["q"][:m],
-                     q_des=log["q_des"][:m], qd=log["qd"][:m], qd_des=log["qd_des"][:m], u=log["u"][:m],
-                     P1=log["P1"][:m], P2=log["P2"][:m], q_meas=log["q_meas"][:m], theta_hat=theta_log[:m],
+    log = {name: np.ascontiguousarray(block[:m, i]) for i, name in enumerate(_LOG_ROWS)}
+    return RunResult(case=case_name, controller=controller.name, t=t_log[:m], q=log["q"],
+                     q_des=log["q_des"], qd=log["qd"], qd_des=log["qd_des"], u=log["u"],
+                     P1=log["P1"], P2=log["P2"], q_meas=log["q_meas"], theta_hat=theta_log[:m],
                      theta_names=tuple(controller.theta_names), payload=arm.payload, wall_time=wall,
                      diverged=diverged, cavitation_samples=cav)
+
+
+_LOG_ROWS = ("q", "qd", "P1", "P2", "q_des", "qd_des", "u", "q_meas")
+_U = _LOG_ROWS.index("u")
+
+
+@njit(cache=True)
+def _record(k, t, q, qd, P1, P2, q_meas, u, reference_args, block, t_log, pmin, u_max):
+    """Log sample k into block (rows _LOG_ROWS, u saturated at +-u_max) and t_log.
+
+    Returns -1 (nothing logged) if u is not finite, else 1 if a chamber is at the vapour pressure
+    (cavitation) and 0 if not.
+    """
+    for i in range(3):
+        if not np.isfinite(u[i]):
+            return -1
+    ref = np.empty((4, 3))
+    q0, dq, V, Ta, T, t_rest, t_dwell, t_end_rest, cycles = reference_args
+    reference_eval(t, q0, dq, V, Ta, T, t_rest, t_dwell, t_end_rest, cycles, ref)
+    t_log[k] = t
+    cav = 0
+    for i in range(3):
+        block[k, 0, i] = q[i]
+        block[k, 1, i] = qd[i]
+        block[k, 2, i] = P1[i]
+        block[k, 3, i] = P2[i]
+        block[k, 4, i] = ref[0, i]
+        block[k, 5, i] = ref[1, i]
+        block[k, 6, i] = min(max(u[i], -u_max), u_max)
+        block[k, 7, i] = q_meas[i]
+        if P1[i] <= pmin + 1.0 or P2[i] <= pmin + 1.0:
+            cav = 1
+    return cav
 
 
 def run_case(case: str | Case, controller: str, duration: float | None = None, control_dt: float = CONTROL_DT,

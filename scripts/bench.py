@@ -281,7 +281,6 @@ def plant_only(controller: str, method: str, duration: float | None, repeats: in
 def profile_observer(top: int) -> str:
     from controllers import make_controller
     from hydroarc_mj.cases import get_case
-    from hydroarc_mj.params import default_params
     from hydroarc_mj.plant import HydraulicArm
     from hydroarc_mj.simulation import CONTROL_DT, PLANT_DT, nominal_model, simulate
     from hydroarc_mj.trajectory import ReferenceMotion

@@ -137,7 +137,7 @@ def _finding_numbers(f: dict) -> str:
 
 
 def write_summary(out: Path, metrics: dict, findings: list, info: dict) -> list[Path]:
-    md = [f"# hydroarc paper study", "",
+    md = ["# hydroarc paper study", "",
           f"{info['date']}; duration {info['duration']}; seed {info['seed']}; {info['jobs']} worker processes; "
           f"wall time {info['wall_time_s']:.1f} s.", "",
           "Tracking error e = q - q_d in mrad; after 0.5 s: the maximum over t >= 0.5 s (what the findings use); "

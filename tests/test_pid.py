@@ -5,7 +5,7 @@ import pytest
 
 from controllers import make_controller
 from controllers.pid import PID, pid_step
-from hydroarc_mj.simulation import nominal_model, run_case
+from hydroarc_mj.simulation import nominal_model
 from hydroarc_mj.trajectory import ReferenceMotion
 
 CASES = ("no_load", "load", "noise")

@@ -13,7 +13,7 @@ import pytest
 from controllers import make_controller
 from hydroarc_mj.cases import CASES
 from hydroarc_mj.findings import paper_findings
-from hydroarc_mj.simulation import nominal_model, run_case, simulate
+from hydroarc_mj.simulation import nominal_model, run_case
 from hydroarc_mj.trajectory import ReferenceMotion
 
 MARGIN = 1.4
@@ -150,11 +150,16 @@ def test_controller_without_adaptation_fails_the_bounds(controller):
     assert diverged is not None or np.any(late > MARGIN * np.array(MEASURED["no_load", controller][0])), late
 
 
-def test_observer_without_model_compensation_fails_the_bounds(monkeypatch):
-    """Dropping the calculable dP^_Ld/dt of eq. (21) (a zero rate) breaks the observer's case-1 bound."""
-    import controllers.observer as mod
-
-    real = mod.virtual_control_rate
-    monkeypatch.setattr(mod, "virtual_control_rate", lambda *a: (real(*a)[0], np.zeros(3)))
-    diverged, late = _late_error("observer")
+def test_observer_without_model_compensation_fails_the_bounds():
+    """Dropping the calculable dP^_Ld/dt of eq. (21) (``model_compensation=False``) breaks the case-1 bound."""
+    diverged, late = _late_error("observer", model_compensation=False)
     assert diverged is not None or np.any(late > MARGIN * np.array(MEASURED["no_load", "observer"][0])), late
+
+
+@pytest.mark.parametrize("controller", ["observer", "overparam"])
+@pytest.mark.parametrize("option, value, match", [("K2", (1.0, 2.0), r"K2 must have shape \(3,\)"),
+                                                  ("k1", -1.0, "k1 must be finite and >= 0"),
+                                                  ("theta0", (0, 0, np.nan, 0), "theta0 must be finite")])
+def test_bad_gains_are_refused(controller, option, value, match):
+    with pytest.raises(ValueError, match=match):
+        make_controller(controller, nominal_model(), ReferenceMotion(), 1e-3, **{option: value})
