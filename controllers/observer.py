@@ -32,9 +32,9 @@ from hydroarc_mj.dynamics import rigid_body_terms, solve3
 from hydroarc_mj.trajectory import reference_eval
 
 from . import register
-from .arc_core import step1_errors, virtual_control_rate
-from .base import Controller, Measurement
-from .common import HydraulicNominal, compressibility_flow, gain, integrate_projected, project_rate, valve_command
+from .arc_core import step1_errors, Step1ARC, virtual_control_rate
+from .base import Measurement
+from .common import compressibility_flow, gain, integrate_projected, project_rate, valve_command
 
 
 THETA_NAMES = ("m_L", "T_swing", "T_boom", "T_stick")
@@ -116,7 +116,7 @@ def _step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1):
     return phi, z2
 
 
-class ObserverARC(Controller):
+class ObserverARC(Step1ARC):
     name = "observer"
     theta_names = THETA_NAMES + tuple("obs_" + n for n in THETA_NAMES)
 
@@ -126,17 +126,11 @@ class ObserverARC(Controller):
                  theta0=(0.0, 0.0, 0.0, 0.0), adapt=True, model_compensation=True):
         """Gains default to the paper's with the documented changes. ``adapt=False`` freezes every estimate
         and ``model_compensation=False`` drops the calculable dP^_Ld/dt of eq. (21): ablations."""
-        super().__init__(nominal, reference, dt)
-        self.chain = nominal.dynamics.chain
-        self.hyd = HydraulicNominal(nominal.params)
-        self.k1 = gain("k1", k1, ())
-        self.K2, self.K3, self.Ks2, self.ks3 = (gain(n, v, (3,)) for n, v in
-                                                (("K2", K2), ("K3", K3), ("Ks2", Ks2), ("ks3", ks3)))
+        super().__init__(nominal, reference, dt, k1, K2, K3, Ks2, ks3, theta0, THETA_MIN, THETA_MAX)
         self.ko1 = gain("ko1", ko1, ())
         self.Ko2, self.kos = gain("Ko2", Ko2, (3,)), gain("kos", kos, (3,))
         self.Gamma = gain("Gamma", Gamma, (4,)) * (1.0 if adapt else 0.0)
         self.Gamma_o = gain("Gamma_o", Gamma_o, (4,)) * (1.0 if adapt else 0.0)
-        self.theta0 = np.clip(gain("theta0", theta0, (4,), allow_negative=True), THETA_MIN, THETA_MAX)
         self.rate_gain = 1.0 if model_compensation else 0.0
         self._ref = np.empty((4, 3))
         self._ref_args = reference.args()

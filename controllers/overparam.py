@@ -32,9 +32,9 @@ from hydroarc_mj.dynamics import det_adj_terms, mass_matrix_terms, rigid_body_te
 from hydroarc_mj.trajectory import reference_eval
 
 from . import register
-from .arc_core import CS_STEP, virtual_control_rate
-from .base import Controller, Measurement
-from .common import HydraulicNominal, gain, compressibility_flow, integrate_projected, project_rate, valve_command
+from .arc_core import CS_STEP, Step1ARC, virtual_control_rate
+from .base import Measurement
+from .common import compressibility_flow, gain, integrate_projected, project_rate, valve_command
 from .observer import GAMMA_T, ROBUST_GAINS, THETA_MAX, THETA_MIN, THETA_NAMES, _step1_regressor_terms
 
 M_MAX = THETA_MAX[0]
@@ -118,24 +118,16 @@ def step2_overparam(I, Idot, CG, Mbar, beta, W, D, JPL, Jz2, z3, K3, ks3):
     return a_a - ks3 * z3, phi
 
 
-class OverparamARC(Controller):
+class OverparamARC(Step1ARC):
     name = "overparam"
     theta_names = THETA_NAMES + BETA_NAMES
 
     def __init__(self, nominal, reference, dt, k1=PAPER_GAINS["k1"], K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"],
                  Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"], Gamma_theta=(PAPER_GAINS["Gamma_theta"][0],) + GAMMA_T,
                  Gamma_beta=GAMMA_BETA, theta0=(0.0, 0.0, 0.0, 0.0), adapt=True):
-        super().__init__(nominal, reference, dt)
-        self.chain = nominal.dynamics.chain
-        self.hyd = HydraulicNominal(nominal.params)
-        self.k1 = gain("k1", k1, ())
-        self.K2, self.K3, self.Ks2, self.ks3 = (gain(n, v, (3,)) for n, v in
-                                                (("K2", K2), ("K3", K3), ("Ks2", Ks2), ("ks3", ks3)))
+        super().__init__(nominal, reference, dt, k1, K2, K3, Ks2, ks3, theta0, THETA_MIN, THETA_MAX)
         self.Gamma_theta = gain("Gamma_theta", Gamma_theta, (4,)) * (1.0 if adapt else 0.0)
         self.Gamma_beta = gain("Gamma_beta", Gamma_beta, (12,)) * (1.0 if adapt else 0.0)
-        self.theta0 = np.clip(gain("theta0", theta0, (4,), allow_negative=True), THETA_MIN, THETA_MAX)
-        self._ref = np.empty((4, 3))
-        self._ref_args = reference.args()
 
     def reset(self, t, meas: Measurement):
         self.theta = self.theta0.copy()
