@@ -81,11 +81,10 @@ def virtual_control_jacobians(chain, q, qd, th, ref, k1, K2, Ks2):
     return dPdq, dPdqd, dPdth, dPdt
 
 
-@njit(cache=True)
-def step1_regressor(chain, q, qd, r0, r1, r2, k1):
-    """phi2 (3, 4) of eq. (13): [-M_L qdd_r - C_L qd_r - G_L, I], and z2."""
+@njit(cache=True, inline='always')
+def step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1):
+    """phi2 (3, 4) of eq. (13): [-M_L qdd_r - C_L qd_r - G_L, I], and z2, from the payload terms at (q, qd)."""
     z1, z2, qr1, qr2 = step1_errors(q, qd, r0, r1, r2, k1)
-    Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
     phi = np.zeros((3, 4))
     for i in range(3):
         Mq = 0.0
@@ -96,6 +95,13 @@ def step1_regressor(chain, q, qd, r0, r1, r2, k1):
         phi[i, 0] = -(Mq + Cq + GL[i])
         phi[i, i + 1] = 1.0
     return phi, z2
+
+
+@njit(cache=True)
+def step1_regressor(chain, q, qd, r0, r1, r2, k1):
+    """phi2 (3, 4) of eq. (13) and z2 at (q, qd)."""
+    Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
+    return step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1)
 
 
 class Step1ARC(Controller):

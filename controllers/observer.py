@@ -32,7 +32,7 @@ from hydroarc_mj.dynamics import rigid_body_terms, solve3
 from hydroarc_mj.trajectory import reference_eval
 
 from . import register
-from .arc_core import step1_errors, Step1ARC, virtual_control_rate
+from .arc_core import Step1ARC, step1_regressor_terms, virtual_control_rate
 from .base import Measurement
 from .common import compressibility_flow, gain, integrate_projected, project_rate, valve_command
 
@@ -100,22 +100,6 @@ def _observer_accel_terms(Mc, ML, Cc, CL, Gc, GL, dx, qd, ydr, P_L, theta_bar, K
     return yddr, w, eo2
 
 
-@njit(cache=True, inline='always')
-def _step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1):
-    """arc_core.step1_regressor from the rigid-body terms at (q, qd): phi2 (3, 4) and z2."""
-    z1, z2, qr1, qr2 = step1_errors(q, qd, r0, r1, r2, k1)
-    phi = np.zeros((3, 4))
-    for i in range(3):
-        Mq = 0.0
-        Cq = 0.0
-        for j in range(3):
-            Mq += ML[i, j] * qr2[j]
-            Cq += CL[i, j] * qr1[j]
-        phi[i, 0] = -(Mq + Cq + GL[i])
-        phi[i, i + 1] = 1.0
-    return phi, z2
-
-
 class ObserverARC(Step1ARC):
     name = "observer"
     theta_names = THETA_NAMES + tuple("obs_" + n for n in THETA_NAMES)
@@ -178,7 +162,7 @@ def _observer_update(chain, t, ref_args, q, qd, P1, P2, theta, theta_bar, y, ydr
     Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
     yddr, w, eo2 = _observer_accel_terms(Mc, ML, Cc, CL, Gc, GL, dx, qd, ydr, P_L, theta_bar, Ko2 + kos, dt)
     # step 1 adaptation function tau_2 = phi_2' z2 (measured velocity)
-    phi2, z2 = _step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1)
+    phi2, z2 = step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1)
     # the products by BLAS, as numpy evaluates them: results stay bit for bit those of the numpy form
     theta_rate = Gamma * (phi2.T @ z2)
     # eq. (24) with phi^_3 = 0 for m_L, T_n (beta_e known): the rate is known before P^_Ld is used

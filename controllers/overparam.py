@@ -32,10 +32,10 @@ from hydroarc_mj.dynamics import det_adj_terms, mass_matrix_terms, rigid_body_te
 from hydroarc_mj.trajectory import reference_eval
 
 from . import register
-from .arc_core import CS_STEP, Step1ARC, virtual_control_rate
+from .arc_core import CS_STEP, Step1ARC, step1_regressor_terms, virtual_control_rate
 from .base import Measurement
 from .common import compressibility_flow, gain, integrate_projected, project_rate, valve_command
-from .observer import GAMMA_T, ROBUST_GAINS, THETA_MAX, THETA_MIN, THETA_NAMES, _step1_regressor_terms
+from .observer import GAMMA_T, ROBUST_GAINS, THETA_MAX, THETA_MIN, THETA_NAMES
 
 M_MAX = THETA_MAX[0]
 T_MAX = THETA_MAX[1]
@@ -165,7 +165,7 @@ def _overparam_update(chain, t, ref_args, q, qd, P1, P2, theta, beta, k1, K2, K3
     r0, r1, r2, r3 = ref[0], ref[1], ref[2], ref[3]
     # one evaluation of the rigid-body terms at (q, qd) serves step 1, the adjugate model and the geometry
     Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
-    phi2, z2 = _step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1)
+    phi2, z2 = step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1)
     # the products by numpy's BLAS, as numpy evaluates them (the overparametrizing law amplifies
     # round-off, see tests/test_regression.py)
     theta_rate = project_rate(theta, Gamma_theta * (phi2.T @ z2), THETA_MIN, THETA_MAX)
