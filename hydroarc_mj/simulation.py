@@ -231,16 +231,31 @@ def true_parameters(case: Case, theta_names) -> dict:
     return {name: case.payload for name in theta_names if name == "m_L"}
 
 
-def warm_up(controllers=None) -> float:
+def _warm_up_one(name: str) -> None:
+    run_case("no_load", name, duration=3 * CONTROL_DT)
+
+
+def warm_up(controllers=None, jobs: int = 1) -> float:
     """Compile (or load from numba's disk cache) every kernel the given controllers' runs use.
 
     Worker processes that start after this load the cache instead of compiling side by side (on a
-    fresh checkout: about a minute once, instead of each worker compiling for minutes). Returns the
-    wall time it took [s].
+    fresh checkout: about a minute once, instead of each worker compiling for minutes). With jobs > 1
+    the controllers are compiled in that many fresh processes at once (their caches land on disk; this
+    process gets nothing compiled). Returns the wall time it took [s].
     """
     import controllers as registry
 
+    names = list(registry.names() if controllers is None else controllers)
     t0 = time.perf_counter()
-    for name in (registry.names() if controllers is None else controllers):
-        run_case("no_load", name, duration=3 * CONTROL_DT)
+    if jobs > 1 and len(names) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # the slowest to compile first, so that the two halves finish together
+        names.sort(key=lambda n: n not in ("overparam", "observer"))
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            list(pool.map(_warm_up_one, names))
+    else:
+        for name in names:
+            _warm_up_one(name)
     return time.perf_counter() - t0

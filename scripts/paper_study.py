@@ -249,7 +249,7 @@ def main(argv=None) -> int:
 
         print("paper_study: preparing compiled kernels (about a minute on a fresh checkout, then cached)...",
               file=sys.stderr, flush=True)
-        warm_up(ctrls)
+        warm_up(ctrls, jobs=jobs)
     with tqdm(total=len(tasks), desc="paper study", unit="run") as bar:
         def finished(r):
             done[(r["case"], r["controller"])] = r
