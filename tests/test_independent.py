@@ -8,18 +8,10 @@ from controllers.independent import (THETA_NAMES, CylinderGeometry, IndependentA
                                      cylinder_kinematics, desired_load_force)
 from hydroarc_mj.simulation import nominal_model, run_case
 from hydroarc_mj.trajectory import ReferenceMotion
+from measured_bounds import late_bound  # tests/ is on sys.path (pytest rootdir)
 
 CASES = ("no_load", "load", "noise")
-# Bounds = 1.5 x the values measured with the default gains (plant dt 2.5e-4 s, controller 1 kHz):
-#   max|e| after 0.5 s [rad]          RMS e [rad]
-#   no_load  1.47e-4 4.64e-4 5.50e-4   4.26e-5 1.36e-4 1.07e-4
-#   load     1.14e-3 1.68e-3 2.19e-3   3.01e-4 5.70e-4 7.83e-4
-#   noise    2.53e-4 3.44e-4 4.76e-4   7.60e-5 1.25e-4 9.64e-5
-MEASURED_LATE = {"no_load": (1.47e-4, 4.64e-4, 5.50e-4), "load": (1.14e-3, 1.68e-3, 2.19e-3),
-                 "noise": (2.53e-4, 3.44e-4, 4.76e-4)}
-MEASURED_RMS = {"no_load": (4.26e-5, 1.36e-4, 1.07e-4), "load": (3.01e-4, 5.70e-4, 7.83e-4),
-                "noise": (7.60e-5, 1.25e-4, 9.64e-5)}
-MARGIN = 1.5
+# tracking-error bounds: tests/measured_bounds.py (checked in test_tracking.py for every controller)
 
 
 @pytest.fixture(scope="module")
@@ -30,14 +22,6 @@ def runs(study_runs):
 @pytest.fixture(scope="module")
 def nominal():
     return nominal_model()
-
-
-@pytest.mark.parametrize("case", CASES)
-def test_tracking_within_measured_bounds(runs, case):
-    m = runs[case].metrics()
-    assert m["diverged"] is None
-    assert np.all(np.array(m["max_abs_e_after_0.5s"]) <= MARGIN * np.array(MEASURED_LATE[case]))
-    assert np.all(np.array(m["rms_e"]) <= MARGIN * np.array(MEASURED_RMS[case]))
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -71,14 +55,14 @@ def test_without_adaptation_bound_fails():
     # measured with gamma = 0: max|e| after 0.5 s = 9.4e-4 2.4e-3 3.3e-3 (4-6x the bound)
     m = run_case("no_load", "independent", controller_options={"gamma": [0.0] * 6}).metrics()
     late = np.array(m["max_abs_e_after_0.5s"])
-    assert np.all(late > MARGIN * np.array(MEASURED_LATE["no_load"]))
+    assert np.all(late > np.array(late_bound("no_load", "independent")))
 
 
 def test_without_model_compensation_bound_fails():
-    # measured with model_compensation=False: max|e| after 0.5 s = 5.2e-3 3.4e-2 7.2e-3
+    # measured with model_compensation=False: max|e| after 0.5 s = 5.1e-3 3.4e-2 7.0e-3
     m = run_case("no_load", "independent", controller_options={"model_compensation": False}).metrics()
     late = np.array(m["max_abs_e_after_0.5s"])
-    assert np.all(late > MARGIN * np.array(MEASURED_LATE["no_load"]))
+    assert np.all(late > np.array(late_bound("no_load", "independent")))
 
 
 def test_cylinder_geometry_matches_nominal_model(nominal):

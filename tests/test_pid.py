@@ -9,29 +9,12 @@ from hydroarc_mj.simulation import nominal_model
 from hydroarc_mj.trajectory import ReferenceMotion
 
 CASES = ("no_load", "load", "noise")
-# Bounds = 1.5 x the values measured with the default gains (plant dt 2.5e-4 s, controller 1 kHz):
-#   max|e| after 0.5 s [rad]          RMS e [rad]
-#   no_load  6.07e-3 3.12e-3 1.73e-3   1.50e-3 5.52e-4 4.12e-4
-#   load     3.33e-2 1.78e-2 1.05e-2   1.02e-2 4.48e-3 2.87e-3
-#   noise    6.06e-3 3.12e-3 1.71e-3   1.50e-3 5.53e-4 4.12e-4
-MEASURED_LATE = {"no_load": (6.07e-3, 3.12e-3, 1.73e-3), "load": (3.33e-2, 1.78e-2, 1.05e-2),
-                 "noise": (6.06e-3, 3.12e-3, 1.71e-3)}
-MEASURED_RMS = {"no_load": (1.50e-3, 5.52e-4, 4.12e-4), "load": (1.02e-2, 4.48e-3, 2.87e-3),
-                "noise": (1.50e-3, 5.53e-4, 4.12e-4)}
-MARGIN = 1.5
+# tracking-error bounds: tests/measured_bounds.py (checked in test_tracking.py for every controller)
 
 
 @pytest.fixture(scope="module")
 def runs(study_runs):
     return {c: study_runs[c, "pid"] for c in CASES}
-
-
-@pytest.mark.parametrize("case", CASES)
-def test_tracking_within_measured_bounds(runs, case):
-    m = runs[case].metrics()
-    assert m["diverged"] is None
-    assert np.all(np.array(m["max_abs_e_after_0.5s"]) <= MARGIN * np.array(MEASURED_LATE[case]))
-    assert np.all(np.array(m["rms_e"]) <= MARGIN * np.array(MEASURED_RMS[case]))
 
 
 @pytest.mark.parametrize("case", CASES)

@@ -1,7 +1,7 @@
 """Closed-loop tracking of the coordinated ARCs and the paper's findings, from the study's real runs.
 
-Every bound below is 1.4x a value measured with the default gains (plant step 0.125 ms, controller
-1 kHz); the measured numbers stand next to the bounds. Where a finding of the paper does not reproduce,
+Every bound is 1.4x a value measured with the default gains (plant step 0.125 ms, controller 1 kHz),
+from the one table in ``tests/measured_bounds.py``. Where a finding of the paper does not reproduce,
 the test asserts what was measured (README, "Findings"), so that a change either way is noticed.
 """
 
@@ -16,17 +16,7 @@ from hydroarc_mj.findings import paper_findings
 from hydroarc_mj.simulation import nominal_model, run_case
 from hydroarc_mj.trajectory import ReferenceMotion
 
-MARGIN = 1.4
-LATE, RMS = "max_abs_e_after_0.5s", "rms_e"
-# measured max |e| after 0.5 s and RMS e [rad] (swing, boom, stick)
-MEASURED = {
-    ("no_load", "observer"): ((1.36e-4, 1.72e-4, 1.36e-4), (2.65e-5, 3.23e-5, 3.50e-5)),
-    ("load", "observer"): ((1.56e-4, 8.04e-4, 3.30e-4), (3.11e-5, 4.20e-4, 2.16e-4)),
-    ("noise", "observer"): ((2.48e-4, 2.85e-4, 2.71e-4), (3.93e-5, 4.35e-5, 4.77e-5)),
-    ("no_load", "overparam"): ((6.30e-5, 1.04e-4, 1.21e-4), (1.19e-5, 1.75e-5, 3.14e-5)),
-    ("load", "overparam"): ((4.27e-4, 4.64e-4, 1.13e-3), (1.09e-4, 1.41e-4, 3.19e-4)),
-    ("noise", "overparam"): ((1.35e-4, 1.65e-4, 1.73e-4), (3.80e-5, 4.03e-5, 4.60e-5)),
-}
+from measured_bounds import LATE, MARGIN, MEASURED, RMS  # tests/ is on sys.path (pytest rootdir)
 
 
 def _metrics(study_runs):
@@ -42,7 +32,7 @@ def findings(study_runs):
 
 
 @pytest.mark.parametrize("case, controller", sorted(MEASURED))
-def test_coordinated_arc_within_measured_bounds(study_runs, case, controller):
+def test_tracking_within_measured_bounds(study_runs, case, controller):
     m = study_runs[case, controller].metrics()
     assert m["diverged"] is None
     late, rms = MEASURED[case, controller]

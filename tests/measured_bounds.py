@@ -1,0 +1,26 @@
+"""Tracking-error bounds of every controller and case: MARGIN x values measured with the default gains
+(plant step 0.125 ms, controller 1 kHz, seed 0; `python scripts/paper_study.py` prints the same numbers).
+One table for all test modules, so that a re-measurement changes it in one place."""
+
+MARGIN = 1.4
+LATE, RMS = "max_abs_e_after_0.5s", "rms_e"
+# (case, controller): (max |e| after 0.5 s, RMS e) [rad] (swing, boom, stick)
+MEASURED = {
+    ("no_load", "independent"): ((1.16e-4, 4.66e-4, 5.60e-4), (2.25e-5, 1.06e-4, 1.07e-4)),
+    ("load", "independent"): ((1.06e-3, 1.67e-3, 2.33e-3), (2.95e-4, 5.55e-4, 7.87e-4)),
+    ("noise", "independent"): ((2.47e-4, 2.93e-4, 4.80e-4), (6.54e-5, 1.07e-4, 9.67e-5)),
+    ("no_load", "observer"): ((1.36e-4, 1.72e-4, 1.36e-4), (2.65e-5, 3.23e-5, 3.50e-5)),
+    ("load", "observer"): ((1.56e-4, 8.04e-4, 3.30e-4), (3.11e-5, 4.20e-4, 2.16e-4)),
+    ("noise", "observer"): ((2.48e-4, 2.85e-4, 2.71e-4), (3.93e-5, 4.35e-5, 4.77e-5)),
+    ("no_load", "overparam"): ((6.30e-5, 1.04e-4, 1.21e-4), (1.19e-5, 1.75e-5, 3.14e-5)),
+    ("load", "overparam"): ((4.27e-4, 4.64e-4, 1.13e-3), (1.09e-4, 1.41e-4, 3.19e-4)),
+    ("noise", "overparam"): ((1.35e-4, 1.65e-4, 1.73e-4), (3.80e-5, 4.03e-5, 4.60e-5)),
+    ("no_load", "pid"): ((5.81e-3, 3.13e-3, 1.80e-3), (1.42e-3, 5.43e-4, 3.91e-4)),
+    ("load", "pid"): ((3.32e-2, 1.76e-2, 1.06e-2), (1.01e-2, 4.44e-3, 2.84e-3)),
+    ("noise", "pid"): ((5.79e-3, 3.14e-3, 1.81e-3), (1.41e-3, 5.43e-4, 3.91e-4)),
+}
+
+
+def late_bound(case: str, controller: str):
+    """MARGIN x the measured max |e| after 0.5 s."""
+    return tuple(MARGIN * v for v in MEASURED[case, controller][0])
