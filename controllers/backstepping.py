@@ -43,12 +43,13 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Controller, Kernel, Measurement, NominalModel
+from hydroarc_mj.controller import Controller, Gain, Kernel, Measurement, NominalModel
 from hydroarc_mj.dynamics import rigid_body_terms, solve3
 from hydroarc_mj.loop import no_theta
 
 from .arc_core import step1_errors, virtual_control_rate
 from .common import compressibility_flow, gain, valve_command
+from .gain_sets import CommittedGains
 
 DEFAULT_GAINS = dict(k1=60.0, K2=(12000.0, 12000.0, 4000.0), K3=(300.0, 300.0, 300.0))
 ACCELERATIONS = ("reference", "model")
@@ -114,7 +115,7 @@ def backstepping_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     return valve_command(QLd, P1, P2, x, hyd, hyd.u_max)
 
 
-class Backstepping(Controller):
+class Backstepping(CommittedGains, Controller):
     """Known-model backstepping (module docstring): no adaptation, no robust term, no observer.
 
     Options: k1 [1/s]; K2 [N m s/rad] and K3 [1/s] (3 each, swing/boom/stick); theta, the model's fixed
@@ -125,6 +126,8 @@ class Backstepping(Controller):
     name = "backstepping"
     label = "backstepping (known model)"
     theta_names = ()
+    # what hydroarc tune searches: the two steps' feedback gains, per joint
+    search_space = dict(k1=Gain(30.0, 1000.0), K2=Gain(50.0, 30000.0, size=3), K3=Gain(20.0, 1500.0, size=3))
 
     def __init__(self, nominal: NominalModel, dt: float, k1=DEFAULT_GAINS["k1"], K2=DEFAULT_GAINS["K2"],
                  K3=DEFAULT_GAINS["K3"], theta=(0.0, 0.0, 0.0, 0.0),

@@ -52,11 +52,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Controller, Kernel, Measurement, NominalModel
+from hydroarc_mj.controller import Controller, Gain, Kernel, Measurement, NominalModel
 from hydroarc_mj.dynamics import mass_gravity_terms
 from hydroarc_mj.params import JOINT_NAMES
 
 from .common import compressibility_flow, copy_into, integrate_projected, triplet, valve_command
+from .gain_sets import CommittedGains
 
 THETA_NAMES = ("J_swing", "J_boom", "J_stick", "d_swing", "d_boom", "d_stick")
 # Default gains: k1 and the totals k2 + ks2, k3 + ks3 are the paper's observer-based ARC set
@@ -252,7 +253,7 @@ def _grid_maxima(chain, grid, payload):
     return Mmax, Gmax
 
 
-class IndependentARC(Controller):
+class IndependentARC(CommittedGains, Controller):
     """Per-joint single-rod ARC (Yao et al. 2000), coupling lumped into d_i (module docstring).
 
     Options: k1 [1/s]; k2, ks2 [N m s/rad] (linear and robust z2 gains); k3, ks3 [1/s]; gamma (6,)
@@ -264,6 +265,10 @@ class IndependentARC(Controller):
     name = "independent"
     label = "independent ARC"
     theta_names = THETA_NAMES
+    # what hydroarc tune searches: every feedback gain of both steps and the six adaptation rates
+    search_space = dict(k1=Gain(30.0, 1000.0), k2=Gain(20.0, 20000.0, size=3), ks2=Gain(1.0, 5000.0, size=3),
+                        k3=Gain(20.0, 1500.0, size=3), ks3=Gain(1.0, 1000.0, size=3),
+                        gamma=Gain((10.0, 10.0, 1.0, 1e2, 1e2, 1e2), (1e4, 1e4, 1e3, 1e6, 1e6, 1e6), size=6))
 
     def __init__(self, nominal: NominalModel, dt: float, k1=DEFAULT_K1, k2=DEFAULT_K2,
                  ks2=DEFAULT_KS2, k3=DEFAULT_K3, ks3=DEFAULT_KS3, gamma=DEFAULT_GAMMA, adapt: bool = True,

@@ -45,11 +45,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Kernel, Measurement
+from hydroarc_mj.controller import Gain, Kernel, Measurement
 from hydroarc_mj.dynamics import rigid_body_terms_dm, solve3
 
 from .arc_core import Step1ARC, step1_regressor_terms, virtual_control_rate_mass
 from .common import compressibility_flow, copy_into, gain, integrate_projected, project_rate, valve_command
+from .gain_sets import CommittedGains
 from .payload_estimator import (
     DEFAULT_LAMBDA,
     DEFAULT_LS_GATE,
@@ -172,11 +173,17 @@ class ObserverState(NamedTuple):
     est: EstimatorState    # the least-squares payload estimator (always run; it feeds the law with use_ls)
 
 
-class ObserverARC(Step1ARC):
+class ObserverARC(CommittedGains, Step1ARC):
     name = "observer"
     label = "observer-based ARC"
     theta_names = (THETA_NAMES + tuple("obs_" + n for n in THETA_NAMES)
                    + tuple("ls_" + n for n in LS_THETA_NAMES))
+    # what hydroarc tune searches: step 1 and 2 feedback, the robust z2 gain, the T_n adaptation rates
+    # (m_L comes from the least-squares estimator by default, so its rate stays) and the observer's gains
+    search_space = dict(k1=Gain(30.0, 1000.0), K2=Gain(50.0, 30000.0, size=3), K3=Gain(20.0, 1500.0, size=3),
+                        Ks2=Gain(20.0, 10000.0, size=3),
+                        Gamma=Gain((GAMMA_MASS, 1e2, 1e2, 1e2), (GAMMA_MASS, 1e6, 1e6, 1e6), size=4),
+                        ko1=Gain(50.0, 5000.0), Ko2=Gain(50.0, 20000.0, size=3))
 
     def __init__(self, nominal, dt, k1=PAPER_GAINS["k1"], K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"],
                  Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"], ko1=PAPER_GAINS["ko1"], Ko2=PAPER_GAINS["Ko2"],

@@ -30,11 +30,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Kernel, Measurement
+from hydroarc_mj.controller import Gain, Kernel, Measurement
 from hydroarc_mj.dynamics import det_adj_terms, mass_matrix_terms, rigid_body_terms_dm
 
 from .arc_core import CS_STEP, Step1ARC, step1_regressor_terms, virtual_control_qd_jacobian, virtual_control_rate_mass
 from .common import compressibility_flow, copy_into, gain, integrate_projected, project_rate, valve_command
+from .gain_sets import CommittedGains
 from .observer import GAMMA_T, ROBUST_GAINS, THETA_MAX, THETA_MIN, THETA_NAMES
 from .payload_estimator import (
     DEFAULT_LAMBDA,
@@ -156,10 +157,16 @@ class OverparamState(NamedTuple):
     est: EstimatorState  # the least-squares payload estimator (always run; it feeds step 1 with use_ls)
 
 
-class OverparamARC(Step1ARC):
+class OverparamARC(CommittedGains, Step1ARC):
     name = "overparam"
     label = "overparametrizing ARC"
     theta_names = THETA_NAMES + BETA_NAMES + tuple("ls_" + n for n in LS_THETA_NAMES)
+    # what hydroarc tune searches: step 1 and 2 feedback, the robust z2 gain and the T_n adaptation rates
+    # (the payload rate and the betas' rates keep their scaling to this arm)
+    search_space = dict(k1=Gain(30.0, 1000.0), K2=Gain(50.0, 30000.0, size=3), K3=Gain(20.0, 1500.0, size=3),
+                        Ks2=Gain(20.0, 10000.0, size=3),
+                        Gamma_theta=Gain((PAPER_GAINS["Gamma_theta"][0], 1e2, 1e2, 1e2),
+                                         (PAPER_GAINS["Gamma_theta"][0], 1e6, 1e6, 1e6), size=4))
 
     def __init__(self, nominal, dt, k1=PAPER_GAINS["k1"], K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"],
                  Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"],

@@ -40,11 +40,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Controller, Kernel, Measurement, NominalModel
+from hydroarc_mj.controller import Controller, Gain, Kernel, Measurement, NominalModel
 from hydroarc_mj.dynamics import gravity_terms, mass_gravity_terms
 from hydroarc_mj.loop import no_theta
 
 from .common import triplet, valve_command
+from .gain_sets import CommittedGains
 from .independent import cylinder_kinematics, fit_cylinders
 
 DEFAULT_KP = (15.0, 20.0, 20.0)      # position loop [1/s]
@@ -118,7 +119,7 @@ def pid_step(chain, fit, hyd, g, state, q, qd, P1, P2, ref):
     return u
 
 
-class PID(Controller):
+class PID(CommittedGains, Controller):
     """Per-joint PID with velocity and gravity feed-forward and pressure feedback (module docstring).
 
     Options (each one number or 3, swing/boom/stick): kp [1/s], ki [1/s^2], kd [-], kpress [1/s];
@@ -128,6 +129,9 @@ class PID(Controller):
     name = "pid"
     label = "PID + feed-forward"
     theta_names = ()
+    # what hydroarc tune searches: every gain, per joint (kd from 0, on a linear scale)
+    search_space = dict(kp=Gain(2.0, 200.0, size=3), ki=Gain(0.1, 5000.0, size=3), kd=Gain(0.0, 2.0, log=False, size=3),
+                        kpress=Gain(1.0, 500.0, size=3))
 
     def __init__(self, nominal: NominalModel, dt: float, kp=DEFAULT_KP, ki=DEFAULT_KI,
                  kd=DEFAULT_KD, kpress=DEFAULT_KPRESS, accel_ff: bool = True):

@@ -42,7 +42,7 @@ def _convergence_run(job):
     from .simulation import run_case
 
     case, controller, h = job
-    return job, run_case(case, controller, plant_dt=h).metrics()
+    return job, run_case(case, controller, gains="paper", plant_dt=h).metrics()
 
 
 def convergence_table(cases, controllers, steps, jobs: int = 1) -> str:

@@ -4,6 +4,8 @@
     hydroarc run SCENARIO.toml --out out/               # one run described by a scenario file
     hydroarc run load --controller observer --out out/  # a paper case (scenarios/paper/load.toml)
     hydroarc sweep SWEEP.toml --out sweep/              # many runs: a grid and Monte Carlo draws, on Dask
+    hydroarc tune --controller observer --trials 100 --out tune/   # gains by the one tuning protocol
+    hydroarc compare --out compare/                     # tuned and paper gains, training and held-out scenarios
     hydroarc bench --quick
     hydroarc crosscheck                                 # MuJoCo plant vs the scipy ODE, shrinking steps
     hydroarc convergence                                # study metrics when the plant step is halved
@@ -25,6 +27,7 @@ from pathlib import Path
 
 from . import registry
 from .cases import CASES
+from .controller import GAIN_SETS
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_NO_GL = 0, 1, 2, 3
 
@@ -93,6 +96,8 @@ def _add_study(sub) -> None:
                    help="worker processes (default: cores); 1 runs everything in this process")
     p.add_argument("--overwrite", action="store_true", help="clear the study's files in a non-empty --out first")
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
+    p.add_argument("--gains", nargs="+", action="extend", choices=list(GAIN_SETS),
+                   help="gain sets (default: tuned paper; the first is the headline of figures and file names)")
     p.set_defaults(func=_study)
 
 
@@ -101,7 +106,7 @@ def _study(args) -> int:
 
     try:
         report = run_study(args.out, args.case, args.controller, args.duration, args.seed, args.jobs,
-                           args.overwrite, not args.no_record)
+                           args.overwrite, not args.no_record, gain_sets=args.gains)
     except OutputRefused as exc:
         print(f"hydroarc study: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -113,12 +118,13 @@ def _study(args) -> int:
         for ctrl, m in by_ctrl.items():
             if m.get("diverged") and not m.get("failed"):
                 print(f"hydroarc study: {case}-{ctrl} diverged: {m['diverged']}", file=sys.stderr)
-    for f in report.findings:
-        print(f"[{'reproduced' if f['reproduced'] else 'NOT reproduced'}] {f['claim']}")
+    for gs, findings in report.findings_by_gain_set.items():
+        for f in findings:
+            print(f"[{gs} gains: {'reproduced' if f['reproduced'] else 'NOT reproduced'}] {f['claim']}")
     info = report.info
     n_rrd = len(info["recording_bytes"])
     total_mb = sum(info["recording_bytes"].values()) / 1e6
-    print(f"{len(info['cases']) * len(info['controllers'])} runs in {info['wall_time_s']:.1f} s "
+    print(f"{info['runs']} runs in {info['wall_time_s']:.1f} s "
           f"(runs {info['runs_wall_time_s']:.1f} s, {info['jobs']} processes); {n_rrd} recordings, {total_mb:.1f} MB; "
           f"summary in {report.out / 'summary.md'}")
     return EXIT_RUN_FAILED if report.raised else EXIT_OK
@@ -143,6 +149,9 @@ def _add_run(sub) -> None:
     p.add_argument("--duration", type=positive_float, default=None,
                    help="simulated time [s] (replaces the file's; default: the whole reference motion)")
     p.add_argument("--seed", type=non_negative_int, default=None, help="seed of the sensor noise (replaces the file's)")
+    p.add_argument("--gains", choices=list(GAIN_SETS), default=None,
+                   help="the controller's gain set (replaces the file's controller.gain_set; default: tuned "
+                        "where the controller has it, else paper)")
     p.add_argument("--record", action="store_true", help="also write the Rerun recording <name>.rrd")
     p.set_defaults(func=_run)
 
@@ -162,7 +171,7 @@ def _run(args) -> int:
 
     path = scenario_path(args.scenario)
     overrides = {k: v for k, v in (("controller.name", args.controller), ("duration", args.duration),
-                                   ("seed", args.seed)) if v is not None}
+                                   ("seed", args.seed), ("controller.gain_set", args.gains)) if v is not None}
     try:
         scenario = load_scenario(path, overrides)
         if scenario.controller.name is None:
@@ -199,8 +208,10 @@ A sweep file (TOML):
     base = "boom-heavy.toml"          # a scenario file (relative to this file), or an inline [base] table
     controllers = ["observer", "overparam", "independent"]   # default: the base's controller
 
-    [gains.independent]               # gains of a controller other than the base's (optional)
-    k1 = 150.0
+    believe_base = ["beta_e"]         # the controllers believe the base arm's beta_e whatever a draw makes it
+
+    [gains.independent]               # gains of a controller other than the base's (optional), over its
+    k1 = 150.0                        # gain set (the base's [controller] gain_set; default: tuned)
 
     [grid]                            # every combination of these values; any scenario key path
     "plant.payload" = [0, 15, 30, 45, 60]
@@ -404,6 +415,105 @@ def _screenshot(args) -> int:
     return EXIT_OK
 
 
+# ------------------------------------------------------------------------------------------- tune
+def _add_cluster_options(p) -> None:
+    """Where the runs of tune and compare go: an embedded LocalCluster, a running scheduler, or here."""
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=positive_int, default=None, help="LocalCluster worker processes "
+                                                                          "(default: cores)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a running Dask scheduler instead")
+    where.add_argument("--serial", action="store_true", help="run everything in this process (no Dask)")
+
+
+def _add_tune(sub) -> None:
+    p = sub.add_parser("tune", help="tune a controller's gains (Optuna, the one protocol of every controller)",
+                       description="Tune a controller's gains with Optuna's seeded TPE sampler under the budget, "
+                                   "objective and constraints shared by every controller (hydroarc_mj.tuning): "
+                                   "each trial runs the paper's three cases on the nominal and on a perturbed arm "
+                                   "in parallel on Dask. Writes DIR/history.csv, DIR/history.png and "
+                                   "DIR/<controller>.toml (the record to commit).")
+    p.add_argument("--controller", required=True, help="the controller to tune (any registered one with a "
+                                                       "search_space)")
+    p.add_argument("--trials", type=positive_int, required=True, help="trial budget")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the sampler (default 0)")
+    _add_cluster_options(p)
+    p.add_argument("--update", type=Path, default=None,
+                   help="also merge the record into this gain file (e.g. controllers/tuned_gains.toml)")
+    p.set_defaults(func=_tune)
+
+
+def _tune(args) -> int:
+    from .sweep import SweepFailed, _cluster
+    from .tuning import TuningError, merge_record, search_space, tune
+
+    try:
+        search_space(args.controller)
+    except TuningError as exc:
+        print(f"hydroarc tune: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.out.exists() and not args.out.is_dir():
+        print(f"hydroarc tune: --out {args.out} exists and is not a folder", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    command = "hydroarc " + " ".join(a for a in args.argv if not a.startswith("--update") and a != str(args.update))
+    try:
+        with _cluster(args.serial, args.scheduler, args.workers) as (client, _):
+            report = tune(args.controller, args.trials, args.out, args.seed, client, command=command)
+    except SweepFailed as exc:
+        print(f"hydroarc tune: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    if report.best is None:
+        print(f"hydroarc tune: no feasible trial in {args.trials}; history in {args.out / 'history.csv'}",
+              file=sys.stderr)
+        return EXIT_RUN_FAILED
+    b = report.best
+    print(f"{args.controller}: best feasible objective {b['objective'] * 1e3:.4g} mrad (trial {b['best_trial'] + 1}"
+          f" of {args.trials}; paper gains {b['objective_paper'] * 1e3:.4g} mrad, "
+          f"{'feasible' if b['paper_feasible'] else 'infeasible'}); {report.wall_s:.0f} s; "
+          f"record in {args.out / (args.controller + '.toml')}")
+    if args.update is not None:
+        print(f"merged into {merge_record(args.controller, b, args.update)}")
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------------------------------- compare
+def _add_compare(sub) -> None:
+    p = sub.add_parser("compare", help="every controller, tuned and paper gains, on the training and held-out "
+                                       "scenarios",
+                       description="Run every built-in controller (or --controller ...) with its tuned and paper "
+                                   "gains on the paper's three cases and on scenarios/heldout/*.toml, on Dask; "
+                                   "writes DIR/compare.md, .csv, .json (hydroarc_mj.compare).")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--controller", nargs="+", action="extend", choices=registry.names(),
+                   help="controllers (default: the built-in ones)")
+    p.add_argument("--gains", nargs="+", action="extend", choices=list(GAIN_SETS), help="gain sets (default: both)")
+    p.add_argument("--scenario", nargs="+", action="extend", help="scenario names (default: all)")
+    p.add_argument("--duration", type=positive_float, default=None, help="simulated time per run [s]")
+    _add_cluster_options(p)
+    p.set_defaults(func=_compare)
+
+
+def _compare(args) -> int:
+    from .compare import run_compare
+    from .sweep import SweepFailed, _cluster
+
+    if args.out.exists() and not args.out.is_dir():
+        print(f"hydroarc compare: --out {args.out} exists and is not a folder", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        with _cluster(args.serial, args.scheduler, args.workers) as (client, _):
+            report = run_compare(args.out, args.controller, args.gains, client, args.scenario, args.duration)
+    except SweepFailed as exc:
+        print(f"hydroarc compare: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    failed = [r for r in report.rows if r["metrics"].get("failed")]
+    for r in failed:
+        print(f"hydroarc compare: {r['scenario']}-{r['controller']} ({r['gain_set']}): {r['metrics']['error']}",
+              file=sys.stderr)
+    print(f"{len(report.rows)} runs in {report.wall_s:.1f} s; table in {report.out / 'compare.md'}")
+    return EXIT_RUN_FAILED if failed else EXIT_OK
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hydroarc", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -411,6 +521,8 @@ def parser() -> argparse.ArgumentParser:
     _add_study(sub)
     _add_run(sub)
     _add_sweep(sub)
+    _add_tune(sub)
+    _add_compare(sub)
     _add_bench(sub)
     _add_checks(sub)
     _add_pictures(sub)

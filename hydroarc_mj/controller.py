@@ -11,13 +11,19 @@ A new controller subclasses :class:`Controller` and is found by name through the
 called once per sample from the Python loop. One whose law is compiled with numba may also offer it
 as a :class:`Kernel` (:meth:`Controller.kernel`): then a run on the MuJoCo arm is one compiled call
 (:mod:`hydroarc_mj.loop`), with no Python per sample, and can run on a thread beside others.
+
+Gains come in named sets (:data:`GAIN_SETS`): "paper" is the constructor's defaults (the paper's gains
+for its controllers, hand-set ones for the baselines), "tuned" what ``hydroarc tune`` found under the
+one budget and constraints shared by every controller (:mod:`hydroarc_mj.tuning`). A controller
+declares the sets it has (:meth:`Controller.gain_sets`) and the ranges the tuner may search
+(:attr:`Controller.search_space`, one :class:`Gain` per option).
 """
 
 from __future__ import annotations
 
 import abc
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -81,6 +87,20 @@ class NominalModel:
                    m.jnt_range[ModelIds(m).joints].copy())
 
 
+GAIN_SETS = ("paper", "tuned")   # the gain sets a run can name; None picks "tuned" where a controller has it
+
+
+class Gain(NamedTuple):
+    """The range a tuner searches for one controller option: ``size`` numbers (1: a scalar; 3: swing,
+    boom, stick, each searched on its own) in [low, high], on a log scale when ``log``. ``low`` and
+    ``high`` are one number for every entry or one per entry; an entry with low == high is held there."""
+
+    low: float | tuple
+    high: float | tuple
+    log: bool = True
+    size: int = 1
+
+
 class Kernel(NamedTuple):
     """A controller's law as compiled code, for the compiled closed loop (:mod:`hydroarc_mj.loop`).
 
@@ -113,6 +133,13 @@ class Controller(abc.ABC):
     label: str = ""
     #: names of the entries of :attr:`theta_hat` (empty for a non-adaptive controller)
     theta_names: tuple[str, ...] = ()
+    #: the options ``hydroarc tune`` searches, each with its range (empty: not tunable)
+    search_space: ClassVar[dict[str, Gain]] = {}
+
+    @classmethod
+    def gain_sets(cls) -> dict[str, dict]:
+        """The controller's named gain sets: set name -> constructor options. "paper" (the defaults) always."""
+        return {"paper": {}}
 
     def __init__(self, nominal: NominalModel, dt: float):
         if not (np.isfinite(dt) and dt > 0):

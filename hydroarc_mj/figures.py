@@ -140,12 +140,13 @@ def figure_names(case: str) -> dict:
 DESIRED_NAME = "fig2_desired_trajectories.png"
 
 
-def write_figures(runs: dict, out_dir, reference: ReferenceMotion | None = None) -> list[Path]:
-    """All figures for ``runs`` (case -> controller -> result) into out_dir; returns the files written."""
+def write_figures(runs: dict, out_dir, reference: ReferenceMotion | None = None, suffix: str = "") -> list[Path]:
+    """All figures for ``runs`` (case -> controller -> result) into out_dir, ``suffix`` before each per-case
+    figure's ``.png`` (the desired trajectories only without one); returns the files written."""
     out_dir = Path(out_dir)
-    written = [desired_trajectories(out_dir / DESIRED_NAME, reference)]
+    written = [] if suffix else [desired_trajectories(out_dir / DESIRED_NAME, reference)]
     for case, by_ctrl in runs.items():
-        names = figure_names(case)
+        names = {k: v.removesuffix(".png") + suffix + ".png" for k, v in figure_names(case).items()}
         written.append(tracking_errors(case, by_ctrl, out_dir / names["tracking"]))
         written.append(valve_input(case, by_ctrl, out_dir / names["valve"]))
         if CASES.get(case) is not None and CASES[case].plant.payload > 0:

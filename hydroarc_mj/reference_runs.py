@@ -6,7 +6,7 @@ Two kinds of run, both through the one closed loop (:func:`hydroarc_mj.simulatio
   :func:`plant_command` (an :class:`~hydroarc_mj.controller.OpenLoop` at the plant step), for each
   payload in :data:`PLANT_PAYLOADS`; every :data:`PLANT_DECIMATION`-th step is kept (t, q, qd, P1,
   P2, cylinder force);
-* ``closed/<controller>``: ``run_case("no_load", controller, duration=CLOSED_DURATION)``, every
+* ``closed/<controller>``: ``run_case("no_load", controller, gains="paper", duration=CLOSED_DURATION)``, every
   :data:`CLOSED_DECIMATION`-th controller sample (t, q, qd, u, P1, P2, theta_hat).
 
 Keys are ``<run>/<array>`` with ``/`` spelled ``__`` (npz keys are file names).
@@ -58,7 +58,7 @@ def plant_run(payload: float, params=None) -> dict:
 def closed_run(controller: str, params=None) -> dict:
     from .simulation import run_case
 
-    res = run_case(CLOSED_CASE, controller, duration=CLOSED_DURATION, params=params)
+    res = run_case(CLOSED_CASE, controller, gains="paper", duration=CLOSED_DURATION, params=params)
     if res.diverged:
         raise RuntimeError(f"{controller}: {res.diverged}")
     return {k: np.asarray(getattr(res, k))[::CLOSED_DECIMATION] for k in CLOSED_ARRAYS}

@@ -16,7 +16,7 @@ from __future__ import annotations
 import inspect
 from importlib.metadata import entry_points
 
-from .controller import Controller, NominalModel
+from .controller import GAIN_SETS, Controller, NominalModel
 
 ENTRY_POINT_GROUP = "hydroarc.controllers"
 DISTRIBUTION = "hydroarc"   # the package whose own entry points are the built-in controllers
@@ -93,6 +93,26 @@ def make_controller(name: str, nominal: NominalModel, dt: float, **options) -> C
     if not isinstance(ctrl, Controller):
         raise ValueError(f"controller {name!r}: its factory returned a {type(ctrl).__name__}, not a Controller")
     return ctrl
+
+
+def gain_sets(name: str) -> dict[str, dict]:
+    """Controller ``name``'s gain sets (set name -> options); "paper" (its defaults) at least."""
+    sets = getattr(factory(name), "gain_sets", None)
+    found = dict(sets()) if callable(sets) else {}
+    found.setdefault("paper", {})
+    return found
+
+
+def resolve_gain_set(name: str, gain_set: str | None) -> tuple[str, dict]:
+    """(set name, options) of ``gain_set`` for controller ``name``; None: "tuned" where it has one, else
+    "paper". A set it does not have is a ValueError listing those it has."""
+    sets = gain_sets(name)
+    if gain_set is None:
+        gain_set = "tuned" if "tuned" in sets else "paper"
+    if gain_set not in sets:
+        known = [g for g in GAIN_SETS if g in sets] + sorted(set(sets) - set(GAIN_SETS))
+        raise ValueError(f"controller {name!r} has no gain set {gain_set!r}; it has {known}")
+    return gain_set, dict(sets[gain_set])
 
 
 def label(name: str) -> str:

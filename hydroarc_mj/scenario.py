@@ -25,7 +25,8 @@ outside and which controller runs it; every field is optional (the defaults are 
     [controller]
     name = "observer"              # any registered controller, plugins included
     rate = 1000.0                  # Hz
-    gains = { K2 = [620, 500, 480] }
+    gain_set = "paper"             # "tuned" (the default where the controller has one) or "paper"
+    gains = { K2 = [620, 500, 480] }   # single options over the gain set
     nominal = { beta_e = 2.7148e8 }   # what the controller believes, where it differs from the true arm
 
 A run needs a controller name; a file may leave it out when whoever runs it names one (``hydroarc run
@@ -33,6 +34,7 @@ FILE --controller NAME``, the study, a sweep's ``controllers``). The lists of th
 here: ``plant.params`` and ``controller.nominal`` take the fields of
 :class:`~hydroarc_mj.params.ArmParams`, ``[motion]`` those of
 :class:`~hydroarc_mj.trajectory.ReferenceMotion`, ``controller.name`` a name of the registry, and
+``controller.gain_set`` one of the controller's gain sets (:func:`~hydroarc_mj.registry.gain_sets`),
 ``controller.gains`` whatever that controller accepts (checked by building it); each value is
 checked by the class it feeds. A motion is checked against the joint ranges of the compiled model.
 
@@ -223,6 +225,7 @@ class Disturbance(StrictTable):
 class Controller(StrictTable):
     name: str | None = None
     rate: Number = 1.0 / CONTROL_DT   # [Hz]
+    gain_set: str | None = None       # None: "tuned" where the controller has it, else "paper"
     gains: dict[str, Any] = {}
     nominal: dict[str, Any] = {}
 
@@ -307,7 +310,11 @@ class Scenario(StrictTable):
                 registry.factory(self.controller.name)
             except ValueError as exc:
                 raise ScenarioError(("controller", "name"), str(exc)) from None
-            problem = _gains_problem(self.controller.name, self.control_dt,
+            try:
+                registry.resolve_gain_set(self.controller.name, self.controller.gain_set)
+            except ValueError as exc:
+                raise ScenarioError(("controller", "gain_set"), str(exc)) from None
+            problem = _gains_problem(self.controller.name, self.control_dt, self.controller.gain_set,
                                      json.dumps(self.controller.gains, sort_keys=True))
             if problem is not None:
                 raise ScenarioError(("controller", "gains") + problem[0], problem[1])
@@ -392,11 +399,11 @@ def _default_nominal():
 
 
 @functools.lru_cache(maxsize=256)
-def _gains_problem(name: str, dt: float, gains_json: str):
-    """None if controller ``name`` accepts these gains, else (key path below gains, message)."""
+def _gains_problem(name: str, dt: float, gain_set: str | None, gains_json: str):
+    """None if controller ``name`` accepts these gains over its gain set, else (key path below gains, message)."""
     gains = json.loads(gains_json)
     try:
-        registry.make_controller(name, _default_nominal(), dt, **gains)
+        registry.make_controller(name, _default_nominal(), dt, **controller_options(name, gain_set, gains)[1])
     except Exception as exc:   # a plugin may raise anything for a bad option; it is bad input either way
         text = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
         m = re.search(r"unknown option\(s\) \['([^']+)'", text) or re.search(r"option (\w+)", text)
@@ -569,6 +576,13 @@ def params_changes(params: ArmParams, base: ArmParams) -> dict:
     return out
 
 
+def controller_options(name: str, gain_set: str | None, gains: dict) -> tuple[str, dict]:
+    """(gain set name, options): the controller's gain set with ``gains`` over it."""
+    resolved, options = registry.resolve_gain_set(name, gain_set)
+    options.update(gains)
+    return resolved, options
+
+
 def run_scenario(scenario: Scenario, compiled: bool | None = None) -> RunResult:
     """The closed loop a scenario describes: the true arm, the controller on its nominal model, the
     reference motion, the sensor noise and the disturbance, through :func:`~hydroarc_mj.simulation.simulate`
@@ -586,11 +600,15 @@ def run_scenario(scenario: Scenario, compiled: bool | None = None) -> RunResult:
         motion.check_within(arm.joint_range)
     except ValueError as exc:
         raise _from_class_error(exc, "ReferenceMotion", ("motion",)) from None
+    gain_set, options = controller_options(ctrl_spec.name, ctrl_spec.gain_set, ctrl_spec.gains)
     ctrl = registry.make_controller(ctrl_spec.name, nominal_model(scenario.nominal_params()), scenario.control_dt,
-                                    **ctrl_spec.gains)
+                                    **options)
     res = simulate(arm, ctrl, motion, duration=scenario.duration, control_dt=scenario.control_dt,
                    noise=scenario.noise_model(), seed=scenario.seed, case_name=scenario.name,
                    disturbance=tuple(scenario.disturbance.torque), compiled=compiled)
     res.theta_true = {n: scenario.plant.payload for n in ctrl.theta_names if n == "m_L"}
     res.u_max = true.u_max
+    res.gain_set, res.gains = gain_set, to_toml_data(options)
+    excitation = getattr(ctrl, "payload_excitation", None) if res.t.size else None   # a property, if any
+    res.payload_excitation = None if excitation is None else float(excitation)
     return res

@@ -106,6 +106,11 @@ class RunResult:
     #: spool positions [V] (N, 3); NaN for an ideal valve (no spool)
     spool: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
     error: str | None = None  # the run raised (:func:`run_batch`): no samples, the error's type and message
+    gain_set: str | None = None   # the controller's gain set ("paper", "tuned"; None: options given directly)
+    gains: dict = dataclasses.field(default_factory=dict)   # the options the controller was built with
+    #: the controller's payload excitation at the end [N m/kg] (controllers.payload_estimator.excitation;
+    #: None where the controller has no payload estimator)
+    payload_excitation: float | None = None
 
     @classmethod
     def failed(cls, case: str, controller: str, error: str) -> RunResult:
@@ -134,6 +139,8 @@ class RunResult:
             "samples": int(self.t.size),
             "wall_time_s": self.wall_time,
             "diverged": self.diverged,
+            "gain_set": self.gain_set,
+            "payload_excitation": self.payload_excitation,
             "cavitation_samples": self.cavitation_samples,
             # volume the cavitation floor discarded over the run, per cylinder [m^3]
             "cavitation_volume": (self.V_cav[-1] if len(self.V_cav) else np.zeros(3)).tolist(),
@@ -328,13 +335,15 @@ def _run_kernel(kernel: Kernel, controller: Controller, native, run: LoopRun, lo
 def run_case(case, controller: str, duration: float | None = None, control_dt: float | None = None,
              plant_dt: float | None = None, seed: int | None = None, params: ArmParams | None = None,
              reference=None, controller_options: dict | None = None,
-             nominal_params: ArmParams | None = None, compiled: bool | None = None) -> RunResult:
+             nominal_params: ArmParams | None = None, compiled: bool | None = None,
+             gains: str | None = None) -> RunResult:
     """One run of a paper case (``scenarios/paper/<case>.toml``) or of any
     :class:`~hydroarc_mj.scenario.Scenario`, with a controller: ``run_case("no_load", "observer")``.
 
     The arguments given replace the scenario's own settings: ``params`` is the whole true arm (an
     ArmParams), ``nominal_params`` what the controller believes (default: the true arm; the payload is
-    always left unknown to it), ``reference`` a ReferenceMotion, ``controller_options`` the gains.
+    always left unknown to it), ``reference`` a ReferenceMotion, ``gains`` the gain set ("tuned", the
+    default where the controller has one, or "paper"), ``controller_options`` single options over it.
     It runs through :func:`~hydroarc_mj.scenario.run_scenario`, the one path of every scenario;
     ``compiled`` as for :func:`simulate` (default: the compiled loop where the controller offers one).
     """
@@ -364,6 +373,8 @@ def run_case(case, controller: str, duration: float | None = None, control_dt: f
         changes["motion"] = dataclasses.asdict(reference)
     if controller_options:
         changes["controller.gains"] = dict(controller_options)
+    if gains is not None:
+        changes["controller.gain_set"] = gains
     return run_scenario(scenario.override(changes), compiled=compiled)
 
 
@@ -382,6 +393,7 @@ class RunSpec:
     nominal_params: ArmParams | None = None
     control_dt: float | None = None
     plant_dt: float | None = None
+    gains: str | None = None
 
     def run(self) -> RunResult:
         """This run (run_case), or, if it raises, a :meth:`RunResult.failed` carrying the error."""

@@ -1,9 +1,13 @@
 """The paper's comparative study: every selected controller on every selected case, in parallel.
 
-:func:`run_study` writes into its output folder ``<case>-<controller>.npz/.json`` (arrays, metrics) and
-``.rrd`` (Rerun recording) per run; ``summary.md``, ``summary.csv``, ``summary.json`` (per-joint errors
-of every run, the paper's findings marked reproduced or not, for the findings whose runs were
-selected); the figures ``fig*.png``. A non-empty output folder is refused unless ``overwrite``.
+:func:`run_study` runs each controller with each selected gain set (default both: "tuned", the
+gains ``hydroarc tune`` found under one budget for every controller, and "paper", the paper's gains and
+the baselines' hand-set ones) and writes into its output folder ``<case>-<controller>.npz/.json``
+(arrays, metrics) and ``.rrd`` (Rerun recording) per tuned run, ``<case>-<controller>-paper.*`` per
+run with paper gains; ``summary.md``, ``summary.csv``, ``summary.json`` (per-joint errors of every run,
+the paper's findings marked reproduced or not under each gain set, for the findings whose runs were
+selected); the figures ``fig*.png`` (tuned) and ``fig*-paper.png``. A non-empty output folder is
+refused unless ``overwrite``.
 
 Runs go to worker processes (MuJoCo's callbacks are global per process); every run of the noise
 case uses the same seed, so all controllers read the same noise. A run that diverges or raises is
@@ -39,6 +43,8 @@ class StudyReport:
     findings: list                # hydroarc_mj.findings dicts
     failures: list = field(default_factory=list)   # worker results of runs that raised or failed to record
     info: dict = field(default_factory=dict)
+    metrics_by_gain_set: dict = field(default_factory=dict)    # gain set -> case -> controller -> metrics
+    findings_by_gain_set: dict = field(default_factory=dict)   # gain set -> findings
 
     @property
     def raised(self) -> bool:
@@ -46,27 +52,38 @@ class StudyReport:
         return any(r["result"] is None for r in self.failures)
 
 
-def run_one(case: str, controller: str, duration, seed: int, out_dir: str, record: bool) -> dict:
+STUDY_GAIN_SETS = ("tuned", "paper")   # the first is the headline (figures and files without a suffix)
+
+
+def run_stem(case: str, controller: str, gain_set: str) -> str:
+    """File stem of a study run: ``<case>-<controller>``, with ``-<gain set>`` unless it is the tuned set
+    (or the controller has no other)."""
+    plain = gain_set == "tuned" or "tuned" not in registry.gain_sets(controller)
+    return f"{case}-{controller}" if plain else f"{case}-{controller}-{gain_set}"
+
+
+def run_one(case: str, controller: str, gain_set: str, duration, seed: int, out_dir: str, record: bool) -> dict:
     """One run in a worker process: simulate, save, record. Never raises (errors are returned)."""
     from .simulation import run_case
 
     t0 = time.perf_counter()
+    key = dict(case=case, controller=controller, gain_set=gain_set)
     try:
-        result = run_case(case, controller, duration=duration, seed=seed)
+        result = run_case(case, controller, duration=duration, seed=seed, gains=gain_set)
     except Exception as exc:  # a broken controller must not take the whole study down
-        return dict(case=case, controller=controller, result=None, rrd=None, wall_s=time.perf_counter() - t0,
+        return dict(key, result=None, rrd=None, wall_s=time.perf_counter() - t0,
                     error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
-    result.save(out_dir)
+    stem = run_stem(case, controller, gain_set)
+    result.save(out_dir, stem)
     rrd, error = None, None
     if record and result.t.size:
         from .recording import record_run
 
         try:
-            rrd = str(record_run(result, Path(out_dir) / f"{case}-{controller}.rrd"))
+            rrd = str(record_run(result, Path(out_dir) / f"{stem}.rrd"))
         except Exception as exc:
             error = f"recording failed: {type(exc).__name__}: {exc}"
-    return dict(case=case, controller=controller, result=result, rrd=rrd, wall_s=time.perf_counter() - t0,
-                error=error, traceback=None)
+    return dict(key, result=result, rrd=rrd, wall_s=time.perf_counter() - t0, error=error, traceback=None)
 
 
 def study_files(out: Path) -> list[Path]:
@@ -90,8 +107,12 @@ def prepare_output(out: Path, overwrite: bool) -> None:
 
 
 def run_study(out, cases=None, controllers=None, duration=None, seed: int = 0, jobs: int = 1,
-              overwrite: bool = False, record: bool = True, progress: bool = True) -> StudyReport:
-    """Run the study into ``out`` and write its summary and figures (see the module docstring)."""
+              overwrite: bool = False, record: bool = True, progress: bool = True,
+              gain_sets=None) -> StudyReport:
+    """Run the study into ``out`` and write its summary and figures (see the module docstring).
+
+    ``gain_sets``: the gain sets to run (default :data:`STUDY_GAIN_SETS`); "tuned" is each controller's
+    tuned set where it has one, else its paper set (then run once for both)."""
     from .figures import write_figures
     from .findings import paper_findings
     from .summary import failed_metrics, write_summary
@@ -104,8 +125,10 @@ def run_study(out, cases=None, controllers=None, duration=None, seed: int = 0, j
             raise ValueError(f"unknown case {c!r}; choose from {sorted(CASES)}")
     for c in ctrls:
         registry.factory(c)   # an unknown name is a ValueError listing the registered ones
+    sets = list(dict.fromkeys(gain_sets or STUDY_GAIN_SETS))
+    resolved = {(gs, c): registry.resolve_gain_set(c, None if gs == "tuned" else gs)[0] for gs in sets for c in ctrls}
     prepare_output(out, overwrite)
-    tasks = [(case, ctrl) for case in cases for ctrl in ctrls]
+    tasks = list(dict.fromkeys((case, ctrl, resolved[gs, ctrl]) for gs in sets for case in cases for ctrl in ctrls))
     t0 = time.perf_counter()
     done = {}
     jobs = max(1, min(int(jobs), len(tasks)))
@@ -121,43 +144,45 @@ def run_study(out, cases=None, controllers=None, duration=None, seed: int = 0, j
 
     with tqdm(total=len(tasks), desc="paper study", unit="run", disable=not progress) as bar:
         def finished(r):
-            done[(r["case"], r["controller"])] = r
-            bar.set_postfix_str(f"{r['case']}-{r['controller']}")
+            done[(r["case"], r["controller"], r["gain_set"])] = r
+            bar.set_postfix_str(f"{r['case']}-{r['controller']} {r['gain_set']}")
             bar.update()
 
         if jobs == 1:   # in this process: no start-up cost, and controllers registered at run time work
-            for case, ctrl in tasks:
-                finished(run_one(case, ctrl, *run_args))
+            for task in tasks:
+                finished(run_one(*task, *run_args))
         else:
             # spawn: fresh interpreters, no state (callbacks, threads) inherited from this process
             ctx = multiprocessing.get_context("spawn")
             with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-                futures = [pool.submit(run_one, case, ctrl, *run_args) for case, ctrl in tasks]
+                futures = [pool.submit(run_one, *task, *run_args) for task in tasks]
                 for fut in cf.as_completed(futures):
                     finished(fut.result())
     run_wall = time.perf_counter() - t0
 
-    metrics, runs, failures = {}, {}, []
-    for case, ctrl in tasks:   # keep the order asked for, not of completion
-        r = done[(case, ctrl)]
-        if r["result"] is None:
-            failures.append(r)
-            metrics.setdefault(case, {})[ctrl] = failed_metrics(case, ctrl, r["error"])
-            continue
-        metrics.setdefault(case, {})[ctrl] = r["result"].metrics()
-        runs.setdefault(case, {})[ctrl] = r["result"]
-        if r["error"]:
-            failures.append(r)
-    findings = paper_findings(metrics)
-    figures = write_figures(runs, out)
+    failures = [r for r in (done[t] for t in tasks) if r["result"] is None or r["error"]]
+    by_set, findings_by_set, figures = {}, {}, []
+    for gs in sets:
+        metrics, runs = {}, {}
+        for case in cases:   # keep the order asked for, not of completion
+            for ctrl in ctrls:
+                r = done[(case, ctrl, resolved[gs, ctrl])]
+                if r["result"] is None:
+                    metrics.setdefault(case, {})[ctrl] = failed_metrics(case, ctrl, r["error"])
+                    continue
+                metrics.setdefault(case, {})[ctrl] = r["result"].metrics()
+                runs.setdefault(case, {})[ctrl] = r["result"]
+        by_set[gs], findings_by_set[gs] = metrics, paper_findings(metrics)
+        figures += write_figures(runs, out, suffix="" if gs == sets[0] else f"-{gs}")
+    metrics, findings = by_set[sets[0]], findings_by_set[sets[0]]
     wall = time.perf_counter() - t0
     rrds = sorted(out.glob("*.rrd"))
     info = {"date": datetime.datetime.now().isoformat(timespec="seconds"),
             "duration": "full reference motion" if duration is None else f"{duration} s",
-            "seed": seed, "jobs": jobs, "cases": cases, "controllers": ctrls,
+            "seed": seed, "jobs": jobs, "cases": cases, "controllers": ctrls, "gain_sets": sets, "runs": len(tasks),
             "wall_time_s": wall, "runs_wall_time_s": run_wall,
             "recording_bytes": {p.name: p.stat().st_size for p in rrds},
             "files": sorted(p.name for p in study_files(out)) + ["summary.md", "summary.csv", "summary.json"]}
     info["files"] = sorted(set(info["files"]) | {p.name for p in figures})
-    write_summary(out, metrics, findings, info)
-    return StudyReport(out, metrics, findings, failures, info)
+    write_summary(out, by_set, findings_by_set, info)
+    return StudyReport(out, metrics, findings, failures, info, by_set, findings_by_set)

@@ -61,38 +61,50 @@ def _finding_numbers(f: dict) -> str:
     return "; ".join(parts)
 
 
-def write_summary(out: Path, metrics: dict, findings: list, info: dict) -> list[Path]:
-    md = ["# hydroarc paper study", "",
-          f"{info['date']}; duration {info['duration']}; seed {info['seed']}; {info['jobs']} worker processes; "
-          f"wall time {info['wall_time_s']:.1f} s.", "",
-          f"Tracking error e = q - q_d in mrad; after {SETTLE_TIME:g} s: the maximum over t >= {SETTLE_TIME:g} s "
-          "(what the findings use); "
-          "u TV: total variation of the valve command per second [V/s].", ""]
-    for case, by_ctrl in metrics.items():
-        md += [f"## {case}: {CASES[case].description}", "",
-               f"| controller | max\\|e\\| after {SETTLE_TIME:g} s (swing, boom, stick) | max\\|e\\| | RMS e "
-               "| u TV swing, boom, stick "
-               "| cavitation samples | run wall [s] | status |",
-               "|---|---|---|---|---|---|---|---|"]
-        for ctrl, m in by_ctrl.items():
-            j3 = lambda key, s=1e3, m=m: ", ".join(_fmt(v, s) for v in m[key])
-            md.append(f"| {ctrl} | {j3(ERROR_KEY)} | {j3('max_abs_e')} | {j3('rms_e')} | "
-                      f"{j3(TV_KEY, 1.0)} | {m.get('cavitation_samples', 0)} | "
-                      f"{_fmt(m.get('wall_time_s'), 1.0)} | {_status(m)} |")
-        md.append("")
-    md += ["## Findings of the paper", ""]
+def _findings_md(findings: list) -> list[str]:
     if not findings:
-        md.append("None of the paper's findings can be checked with the selected runs.")
-    n_ok = sum(f["reproduced"] for f in findings)
-    if findings:
-        md += [f"{n_ok} of {len(findings)} reproduced.", ""]
+        return ["None of the paper's findings can be checked with the selected runs.", ""]
+    md = [f"{sum(f['reproduced'] for f in findings)} of {len(findings)} reproduced.", ""]
     for f in findings:
         md.append(f"- **{'reproduced' if f['reproduced'] else 'NOT reproduced'}** ({f['case']}) {f['claim']}.  ")
         md.append(f"  {_finding_numbers(f)}")
+    return md + [""]
+
+
+def write_summary(out: Path, metrics_by_set: dict, findings_by_set: dict, info: dict) -> list[Path]:
+    """summary.md/.csv/.json of a study: ``metrics_by_set`` gain set -> case -> controller -> metrics,
+    ``findings_by_set`` gain set -> findings; the first gain set is the headline."""
+    sets = list(metrics_by_set)
+    headline = sets[0]
+    md = ["# hydroarc paper study", "",
+          f"{info['date']}; duration {info['duration']}; seed {info['seed']}; {info['jobs']} worker processes; "
+          f"wall time {info['wall_time_s']:.1f} s; gain sets: {', '.join(sets)}.", "",
+          f"Tracking error e = q - q_d in mrad; after {SETTLE_TIME:g} s: the maximum over t >= {SETTLE_TIME:g} s "
+          "(what the findings use); "
+          "u TV: total variation of the valve command per second [V/s]. Gains: tuned = each controller's "
+          "gains from `hydroarc tune` (one trial budget and one set of constraints for every controller, "
+          "controllers/tuned_gains.toml), paper = the paper's gains (the baselines' hand-set ones).", ""]
+    for case in metrics_by_set[headline]:
+        md += [f"## {case}: {CASES[case].description}", "",
+               f"| controller | gains | max\\|e\\| after {SETTLE_TIME:g} s (swing, boom, stick) | max\\|e\\| | RMS e "
+               "| u TV swing, boom, stick "
+               "| cavitation samples | run wall [s] | status |",
+               "|---|---|---|---|---|---|---|---|---|"]
+        for ctrl in metrics_by_set[headline][case]:
+            for gs in sets:
+                m = metrics_by_set[gs][case][ctrl]
+                j3 = lambda key, s=1e3, m=m: ", ".join(_fmt(v, s) for v in m[key])
+                md.append(f"| {ctrl} | {m.get('gain_set') or gs} | {j3(ERROR_KEY)} | {j3('max_abs_e')} | "
+                          f"{j3('rms_e')} | {j3(TV_KEY, 1.0)} | {m.get('cavitation_samples', 0)} | "
+                          f"{_fmt(m.get('wall_time_s'), 1.0)} | {_status(m)} |")
+        md.append("")
+    for gs in sets:
+        md += [f"## Findings of the paper, {gs} gains", ""] + _findings_md(findings_by_set[gs])
     per_run = [f for f in info["files"] if f.endswith((".npz", ".rrd")) or (f.endswith(".json") and "-" in f)]
-    md += ["", "## Files", "",
+    md += ["## Files", "",
            f"- per run: `<case>-<controller>.npz` (arrays), `.json` (metrics), `.rrd` (rerun recording: "
-           f"`rerun <case>-<controller>.rrd`); {len(per_run)} files",
+           f"`rerun <case>-<controller>.rrd`), `<case>-<controller>-paper.*` with paper gains; "
+           f"{len(per_run)} files",
            ] + [f"- {f}" for f in info["files"] if f not in per_run] + [""]
     md_path = out / "summary.md"
     md_path.write_text("\n".join(md))
@@ -100,17 +112,19 @@ def write_summary(out: Path, metrics: dict, findings: list, info: dict) -> list[
     csv_path = out / "summary.csv"
     with csv_path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["case", "controller", "joint", "max_abs_e_rad", f"{ERROR_KEY}_rad", "rms_e_rad",
+        w.writerow(["case", "controller", "gain_set", "joint", "max_abs_e_rad", f"{ERROR_KEY}_rad", "rms_e_rad",
                     TV_KEY, "cavitation_samples", "duration_s", "status"])
-        for case, by_ctrl in metrics.items():
-            for ctrl, m in by_ctrl.items():
-                for j, joint in enumerate(JOINT_NAMES):
-                    w.writerow([case, ctrl, joint, m["max_abs_e"][j], m[ERROR_KEY][j], m["rms_e"][j],
-                                m[TV_KEY][j], m.get("cavitation_samples", 0),
-                                m.get("duration"), _status(m)])
+        for gs in sets:
+            for case, by_ctrl in metrics_by_set[gs].items():
+                for ctrl, m in by_ctrl.items():
+                    for j, joint in enumerate(JOINT_NAMES):
+                        w.writerow([case, ctrl, m.get("gain_set") or gs, joint, m["max_abs_e"][j], m[ERROR_KEY][j],
+                                    m["rms_e"][j], m[TV_KEY][j], m.get("cavitation_samples", 0),
+                                    m.get("duration"), _status(m)])
 
     json_path = out / "summary.json"
-    json_path.write_text(json.dumps(_clean({"study": info, "runs": metrics, "findings": findings}), indent=2))
+    json_path.write_text(json.dumps(_clean({"study": info, "runs": metrics_by_set[headline],
+                                            "findings": findings_by_set[headline],
+                                            "runs_by_gain_set": metrics_by_set,
+                                            "findings_by_gain_set": findings_by_set}), indent=2))
     return [md_path, csv_path, json_path]
-
-

@@ -59,6 +59,7 @@ from .scenario import (
     Scenario,
     ScenarioError,
     StrictTable,
+    controller_options,
     error_from_validation,
     format_path,
     get_path,
@@ -163,6 +164,8 @@ class SweepFile(StrictTable):
     base: str | dict[str, Any] | None = None
     controllers: Annotated[list[str], Field(min_length=1)] | None = None
     gains: dict[str, dict[str, Any]] = {}
+    # ArmParams fields the controllers believe at the base arm's value whatever a draw makes the true arm
+    believe_base: list[str] = []
     grid: dict[str, Annotated[list[Any], Field(min_length=1)]] = {}
     monte_carlo: MonteCarlo | None = None
 
@@ -210,6 +213,8 @@ class Sweep:
         out: dict = {"controllers": list(self.controllers), "base": to_toml_data(self.base.to_dict())}
         if d.gains:
             out["gains"] = d.gains
+        if d.believe_base:
+            out["believe_base"] = list(d.believe_base)
         if d.grid:
             out["grid"] = d.grid
         if d.monte_carlo is not None:
@@ -342,6 +347,14 @@ def expand(definition: SweepFile, base: Scenario, source=None) -> Sweep:
         columns["sample"] = "int"
         columns["seed"] = "int"
     base_data = base.to_dict()
+    base_params = base.plant_params()
+    believed = {}
+    for name in definition.believe_base:
+        if not hasattr(base_params, name) or name.startswith("_"):
+            raise ScenarioError(("believe_base",), f"{name!r} is not an arm parameter (an ArmParams field)", source)
+        value = getattr(base_params, name)
+        believed[f"controller.nominal.{name}"] = value.tolist() if hasattr(value, "tolist") else (
+            list(value) if isinstance(value, tuple) else value)
     runs, seen, duplicates = [], set(), 0
     combos = list(itertools.product(*(definition.grid[p] for p in grid_paths)))
     for combo in combos:
@@ -349,13 +362,23 @@ def expand(definition: SweepFile, base: Scenario, source=None) -> Sweep:
             for ctrl in controllers:
                 changes = {"controller.name": ctrl}
                 if ctrl in definition.gains:
-                    changes["controller.gains"] = definition.gains[ctrl]
+                    gains = definition.gains[ctrl]
                 elif ctrl != base.controller.name:
-                    changes["controller.gains"] = {}
+                    gains = {}
+                else:
+                    gains = base.controller.gains
+                # the gain set resolved here, its gains written out: a run's id changes with its gains
+                changes["controller.gains"] = dict(gains)
+                try:
+                    changes["controller.gain_set"], changes["controller.gains"] = controller_options(
+                        ctrl, base.controller.gain_set, dict(gains))
+                except ValueError:
+                    pass   # an unknown controller or gain set: the scenario's own check names it below
                 inputs = {}
                 for path, value in zip(grid_paths, combo):
                     changes[path] = value
                     inputs[path] = value
+                changes.update(believed)
                 if mc is not None:
                     for path, (dist, values) in draws.items():
                         shown, value = values[i]

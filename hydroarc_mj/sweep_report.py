@@ -63,6 +63,8 @@ def error_vs_inputs(rows, sweep, path: Path) -> Path | None:
     for ax, col in zip(axes.flat, inputs):
         values = sorted({r[col] for r in ok})
         discrete = col in sweep.definition.grid   # grid values; Monte Carlo draws are continuous
+        # grid values over more than a decade, all > 0: a log axis, the controllers offset by a factor
+        logx = discrete and len(values) > 2 and float(values[0]) > 0 and float(values[-1]) / float(values[0]) > 10
         span = (values[-1] - values[0]) if len(values) > 1 else 1.0
         for k, ctrl in enumerate(ctrls):
             mine = [r for r in ok if r["controller"] == ctrl]
@@ -73,17 +75,22 @@ def error_vs_inputs(rows, sweep, path: Path) -> Path | None:
             colour = COLOURS[k % len(COLOURS)]
             # grid inputs: controllers side by side around each value, and a line through their medians
             dx = (k - (len(ctrls) - 1) / 2) * 0.02 * span if discrete else 0.0
+            if logx:
+                x, dx = x * 1.03 ** (k - (len(ctrls) - 1) / 2), 0.0
             ax.scatter(x + dx, y, s=10 if len(mine) > 50 else 18, alpha=0.45 if len(mine) > 50 else 0.8,
                        color=colour, edgecolors="none", label=ctrl)
             if discrete and len(values) > 1:
-                med = [np.median(y[x == v]) if np.any(x == v) else np.nan for v in values]
-                ax.plot(np.array(values, float) + dx, med, color=colour, lw=1.2)
+                xv = np.array(values, float) * (x[0] / float(mine[0][col]) if logx else 1.0) + dx
+                med = [np.median(y[np.isclose(x, v)]) if np.any(np.isclose(x, v)) else np.nan for v in xv]
+                ax.plot(xv, med, color=colour, lw=1.2)
             elif not discrete and len(mine) >= 4 * TREND_BINS:
                 # the trend of many draws: medians of x and y in bins of equal counts
                 order = np.argsort(x)
                 bins = np.array_split(order, TREND_BINS)
                 ax.plot([np.median(x[b]) for b in bins], [np.median(y[b]) for b in bins], color=colour, lw=1.2)
         _log_axis(ax)
+        if logx:
+            ax.set_xscale("log")
         ax.set_xlabel(col)
         ax.set_ylabel(f"max|e| after {SETTLE_TIME:g} s [mrad]")
         ax.grid(True, which="major", alpha=0.3)
@@ -114,7 +121,8 @@ def error_box(rows, sweep, path: Path) -> Path | None:
         for patch, k in zip(box["boxes"], range(len(ctrls))):
             patch.set_facecolor(COLOURS[sweep.controllers.index(ctrls[k]) % len(COLOURS)])
             patch.set_alpha(0.6)
-        ax.set_xticks(range(1, len(ctrls) + 1), [f"{c}\n(n={len(d)})" for c, d in zip(ctrls, data)], fontsize=8)
+        ax.set_xticks(range(1, len(ctrls) + 1), [f"{c}\n(n={len(d)})" for c, d in zip(ctrls, data)], fontsize=8,
+                      rotation=30, ha="right")
         _log_axis(ax)
         ax.set_title(joint, fontsize=10)
         ax.grid(True, axis="y", alpha=0.3)
@@ -123,6 +131,16 @@ def error_box(rows, sweep, path: Path) -> Path | None:
     fig.savefig(path, dpi=FIG_DPI)
     plt.close(fig)
     return path
+
+
+WITHIN_MRAD = 1.0   # the summary's share of runs with max|e| after the settling time below this on every joint
+
+
+def within_share(ok_rows, n_runs: int) -> float:
+    """Share of a controller's ``n_runs`` runs (diverged and failed ones count as outside) whose max|e| after
+    the settling time is within WITHIN_MRAD on every joint."""
+    inside = sum(1e3 * r[ERROR_KEY] <= WITHIN_MRAD for r in ok_rows)
+    return inside / n_runs if n_runs else math.nan
 
 
 def _fmt(v) -> str:
@@ -155,7 +173,7 @@ def summary_markdown(rows, report, figures, foreign: int) -> str:
                "folder); they are kept, and left out here.", ""]
     md += [f"## Tracking error: max\\|e\\| after {SETTLE_TIME:g} s [mrad]", "",
            "| controller | runs ok | median (swing, boom, stick) | 90th percentile | worst run (largest joint) "
-           "| diverged | failed |", "|---|---|---|---|---|---|---|"]
+           f"| within {WITHIN_MRAD:g} mrad | diverged | failed |", "|---|---|---|---|---|---|---|---|"]
     for ctrl in sweep.controllers:
         mine = [r for r in ok if r["controller"] == ctrl]
         per = {j: [1e3 * r[f"{ERROR_KEY}_{j}"] for r in mine] for j in JOINT_NAMES}
@@ -163,6 +181,7 @@ def summary_markdown(rows, report, figures, foreign: int) -> str:
         md.append(f"| {ctrl} | {len(mine)} | " + ", ".join(f"{_pct(per[j], 50):.3g}" for j in JOINT_NAMES) + " | "
                   + ", ".join(f"{_pct(per[j], 90):.3g}" for j in JOINT_NAMES) + " | "
                   + (f"{1e3 * max(r[ERROR_KEY] for r in mine):.3g}" if mine else "-") + " | "
+                  + (f"{100 * within_share(mine, len(bad)):.1f} %" if bad else "-") + " | "
                   + f"{sum(r['status'] == 'diverged' for r in bad)} | {sum(r['status'] == 'error' for r in bad)} |")
     plotted = [c for c in inputs if c not in NOT_PLOTTED]
     worst = sorted(ok, key=lambda r: -r[ERROR_KEY])[:5]

@@ -47,8 +47,8 @@ STUDY_CONTROLLERS = tuple(registry.builtin_names())
 def _study_run(job):
     from hydroarc_mj.simulation import run_case
 
-    case, controller = job
-    return run_case(case, controller)
+    case, controller, *gains = job
+    return run_case(case, controller, gains=gains[0] if gains else "paper")
 
 
 @pytest.fixture(scope="session")
@@ -64,3 +64,17 @@ def study_runs():
     jobs = [(c, k) for c in STUDY_CASES for k in STUDY_CONTROLLERS]
     with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
         return dict(zip(jobs, pool.map(_study_run, jobs)))
+
+
+@pytest.fixture(scope="session")
+def tuned_study_runs():
+    """The study's runs with the tuned gains (controllers/tuned_gains.toml), ``[case, controller]``."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from hydroarc_mj.simulation import warm_up
+
+    warm_up(STUDY_CONTROLLERS)
+    jobs = [(c, k, "tuned") for c in STUDY_CASES for k in STUDY_CONTROLLERS]
+    with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
+        return {job[:2]: r for job, r in zip(jobs, pool.map(_study_run, jobs))}

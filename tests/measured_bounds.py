@@ -1,5 +1,7 @@
-"""Tracking-error bounds of every controller and case: MARGIN x values measured with the default gains
-(plant step 0.125 ms, controller 1 kHz, seed 0; `hydroarc study` prints the same numbers).
+"""Tracking-error bounds of every controller and case: MARGIN x values measured with the paper gains
+(MEASURED), with the tuned gains (MEASURED_TUNED) and on the held-out scenarios with the tuned gains
+(HELDOUT_TUNED); plant step 0.125 ms, controller 1 kHz, seed 0 (`hydroarc study` and `hydroarc compare`
+print the same numbers). A retuning (controllers/tuned_gains.toml) re-measures the tuned tables.
 One table for all test modules, so that a re-measurement changes it in one place."""
 
 from hydroarc_mj.simulation import ERROR_KEY
@@ -29,3 +31,56 @@ MEASURED = {
 def late_bound(case: str, controller: str):
     """MARGIN x the measured max |e| after 0.5 s."""
     return tuple(MARGIN * v for v in MEASURED[case, controller][0])
+
+# The same with the tuned gains (controllers/tuned_gains.toml): `hydroarc study` (its tuned runs)
+MEASURED_TUNED = {
+    ("no_load", "backstepping"): ((0.000151, 0.000501, 5.68e-05), (7.92e-05, 0.000281, 3.52e-05)),
+    ("no_load", "independent"): ((0.00055, 0.000147, 0.000187), (8.53e-05, 2.37e-05, 3.63e-05)),
+    ("no_load", "observer"): ((5.97e-05, 1.9e-05, 1.33e-05), (8.33e-06, 2.08e-06, 1.65e-06)),
+    ("no_load", "overparam"): ((0.000146, 2.25e-05, 0.000156), (7.94e-05, 3.75e-06, 4.98e-05)),
+    ("no_load", "pid"): ((0.00213, 0.00531, 0.000458), (0.000781, 0.00125, 0.000189)),
+    ("load", "backstepping"): ((0.00431, 0.00925, 0.000761), (0.000832, 0.00577, 0.000416)),
+    ("load", "independent"): ((0.00137, 0.000277, 0.000249), (0.000317, 0.0001, 0.000159)),
+    ("load", "observer"): ((0.000202, 8.18e-05, 5.37e-05), (3.02e-05, 0.00014, 9.51e-06)),
+    ("load", "overparam"): ((0.000618, 0.00187, 0.00153), (0.000261, 0.000336, 0.000339)),
+    ("load", "pid"): ((0.0369, 0.0448, 0.00195), (0.0134, 0.018, 0.000601)),
+    ("noise", "backstepping"): ((0.000212, 0.000545, 0.000161), (8.51e-05, 0.000284, 4.38e-05)),
+    ("noise", "independent"): ((0.000521, 9.53e-05, 0.00017), (9.23e-05, 2.66e-05, 3.99e-05)),
+    ("noise", "observer"): ((0.000134, 8.87e-05, 8.56e-05), (3.12e-05, 2.32e-05, 2.17e-05)),
+    ("noise", "overparam"): ((0.000227, 8.72e-05, 0.000202), (0.0001, 2.44e-05, 5.52e-05)),
+    ("noise", "pid"): ((0.00212, 0.00532, 0.000432), (0.000789, 0.00125, 0.000177)),
+}
+
+# held-out scenarios (scenarios/heldout/), tuned gains: max |e| after 0.5 s [rad] (`hydroarc compare`)
+HELDOUT_TUNED = {
+    ("disturbance-beyond-bounds", "backstepping"): (0.00142, 0.00642, 0.000721),
+    ("disturbance-beyond-bounds", "independent"): (0.000686, 3.96e-05, 0.000137),
+    ("disturbance-beyond-bounds", "observer"): (0.00369, 0.00394, 0.0103),
+    ("disturbance-beyond-bounds", "overparam"): (0.00145, 0.00298, 0.00189),
+    ("disturbance-beyond-bounds", "pid"): (0.0198, 0.0246, 0.000713),
+    ("disturbance", "backstepping"): (0.000994, 0.0027, 0.000319),
+    ("disturbance", "independent"): (0.00046, 6.7e-05, 9.17e-05),
+    ("disturbance", "observer"): (0.000145, 0.000427, 3.3e-05),
+    ("disturbance", "overparam"): (0.000913, 0.000228, 0.000208),
+    ("disturbance", "pid"): (0.0137, 0.0106, 0.000691),
+    ("fast-motion-30kg-noise", "backstepping"): (0.00478, 0.00875, 0.000663),
+    ("fast-motion-30kg-noise", "independent"): (0.00151, 0.00032, 0.000428),
+    ("fast-motion-30kg-noise", "observer"): (0.000172, 0.000134, 0.000107),
+    ("fast-motion-30kg-noise", "overparam"): (0.000735, 0.0013, 0.00148),
+    ("fast-motion-30kg-noise", "pid"): (0.0264, 0.0331, 0.00135),
+    ("noise-x3", "backstepping"): (0.000288, 0.000712, 0.00037),
+    ("noise-x3", "independent"): (0.00175, 0.000292, 0.000612),
+    ("noise-x3", "observer"): (0.000283, 0.00025, 0.000242),
+    ("noise-x3", "overparam"): (0.000569, 0.000231, 0.000476),
+    ("noise-x3", "pid"): (0.00188, 0.00571, 0.000668),
+    ("other-motion-15kg", "backstepping"): (0.00127, 0.00353, 0.000339),
+    ("other-motion-15kg", "independent"): (0.000701, 0.000174, 0.000624),
+    ("other-motion-15kg", "observer"): (0.000151, 0.000159, 5.45e-05),
+    ("other-motion-15kg", "overparam"): (0.000325, 9.4e-05, 0.000839),
+    ("other-motion-15kg", "pid"): (0.014, 0.0184, 0.00139),
+    ("payload-45kg", "backstepping"): (0.00665, 0.0138, 0.00114),
+    ("payload-45kg", "independent"): (0.00149, 0.000526, 0.00114),
+    ("payload-45kg", "observer"): (0.000251, 8.84e-05, 8.58e-05),
+    ("payload-45kg", "overparam"): (0.000899, 0.00187, 0.00161),
+    ("payload-45kg", "pid"): (0.0608, 0.0636, 0.00246),
+}

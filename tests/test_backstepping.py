@@ -36,7 +36,7 @@ def test_told_the_payload_it_tracks_the_loaded_arm_as_the_unloaded_one():
     """The payload is what the nominal model lacks in case 2: given the true 30 kg (theta option) the
     loaded errors are the unloaded ones (measured 0.028, 0.048, 0.071 mrad against 0.027, 0.047, 0.070),
     instead of 0.61, 0.97, 0.94 mrad with the nominal model."""
-    m = run_case("load", "backstepping", controller_options={"theta": (30.0, 0.0, 0.0, 0.0)}).metrics()
+    m = run_case("load", "backstepping", gains="paper", controller_options={"theta": (30.0, 0.0, 0.0, 0.0)}).metrics()
     late = np.array(m[ERROR_KEY])
     no_load = np.array(MEASURED["no_load", "backstepping"][0])
     assert np.all(late < 1.1 * no_load), late
@@ -47,7 +47,7 @@ def test_model_acceleration_form_chatters_at_these_gains():
     """acceleration="model" closes the algebraic loop dP_Ld/dqd M^-1 dx/dq P_L (rate k1 + K2/M, about
     1000 1/s on the stick) through the 1 kHz hold: measured case-1 total variation of the boom and stick
     valves 4700 and 5500 V/s and a stick error 8x the reference form's (module docstring)."""
-    r = run_case("no_load", "backstepping", duration=2.0, controller_options={"acceleration": "model"})
+    r = run_case("no_load", "backstepping", gains="paper", duration=2.0, controller_options={"acceleration": "model"})
     tv = np.sum(np.abs(np.diff(r.u, axis=0)), axis=0) / r.t[-1]
     assert np.all(tv[1:] > 1000.0), tv
 

@@ -41,7 +41,7 @@ def assert_same_run(a, b):
 def test_compiled_loop_is_bit_identical_to_the_python_loop(study_runs, case, controller):
     """The study's full runs (compiled loop) equal the Python loop's, every sample, every array."""
     compiled = study_runs[case, controller]
-    python = run_case(case, controller, compiled=False)
+    python = run_case(case, controller, gains="paper", compiled=False)
     assert python.diverged is None
     assert_same_run(compiled, python)
 
@@ -50,7 +50,7 @@ def test_run_case_takes_the_compiled_loop_for_builtins():
     for name in STUDY_CONTROLLERS:
         ctrl = registry.make_controller(name, nominal_model(), CONTROL_DT)
         assert type(ctrl).kernel is not Controller.kernel, name
-    r = run_case("no_load", "pid", duration=0.01, compiled=True)
+    r = run_case("no_load", "pid", gains="paper", duration=0.01, compiled=True)
     assert r.t.size == 11
 
 

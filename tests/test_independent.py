@@ -51,18 +51,18 @@ def test_adaptation_sees_the_payload(runs):
 
 def test_without_adaptation_bound_fails():
     # measured with adapt=False: max|e| after 0.5 s = 9.4e-4 2.4e-3 3.3e-3 (4-6x the bound)
-    m = run_case("no_load", "independent", controller_options={"adapt": False}).metrics()
+    m = run_case("no_load", "independent", gains="paper", controller_options={"adapt": False}).metrics()
     late = np.array(m[ERROR_KEY])
     assert np.all(late > np.array(late_bound("no_load", "independent")))
     # the same as zero rates
-    same = run_case("no_load", "independent", duration=0.6, controller_options={"gamma": [0.0] * 6})
-    frozen = run_case("no_load", "independent", duration=0.6, controller_options={"adapt": False})
+    same = run_case("no_load", "independent", gains="paper", duration=0.6, controller_options={"gamma": [0.0] * 6})
+    frozen = run_case("no_load", "independent", gains="paper", duration=0.6, controller_options={"adapt": False})
     np.testing.assert_array_equal(same.u, frozen.u)
 
 
 def test_without_model_compensation_bound_fails():
     # measured with model_compensation=False: max|e| after 0.5 s = 5.1e-3 3.4e-2 7.0e-3
-    m = run_case("no_load", "independent", controller_options={"model_compensation": False}).metrics()
+    m = run_case("no_load", "independent", gains="paper", controller_options={"model_compensation": False}).metrics()
     late = np.array(m[ERROR_KEY])
     assert np.all(late > np.array(late_bound("no_load", "independent")))
 

@@ -1,16 +1,16 @@
 """Long runs: the paper's motion ten times over (39.75 s) with the noise case's sensor noise.
 
-Adaptation that drifts under noise is a known failure of adaptive control. The claim checked here: the
-last cycle's max|e| (each cycle's rest, out, dwell and back, the first rest left out) stays within
-GROWTH x the first cycle's on every joint, and with a payload it does not grow at all. Measured
-(README, "Long runs"):
+Adaptation that drifts under noise is a known failure of adaptive control. The claim checked here, with
+the tuned gains: the last cycle's max|e| (each cycle's rest, out, dwell and back, the first rest left out)
+stays within GROWTH x the first cycle's on every joint, and with a 30 kg payload it holds there too.
+Measured last / first (README, "Long runs"):
 
-* observer-based ARC, default options (the law's m_L from the least-squares estimator): last / first
-  0.88, 0.91, 1.07; with 30 kg 0.67, 0.21, 0.79. With the paper's tracking-error law for m_L
-  (``payload_estimator="gradient"``): 1.49, 1.77, 1.55, the estimate drifting to 20 kg with no payload.
-* overparametrizing ARC: 1.58, 3.82, 1.89 (it grows without noise too: 2.0, 4.3, 1.9), and the
-  independent ARC: 2.1, 4.4, 1.3. Not fixed here (README gives the causes and what was tried): xfail,
-  strict, so that a change that fixes them turns these red.
+* observer-based ARC (its m_L from the least-squares estimator): 0.70, 1.03, 0.83; with 30 kg 0.64,
+  0.93, 0.90. With the paper's gains and tracking-error law for m_L (``payload_estimator="gradient"``):
+  1.49, 1.77, 1.55, the estimate drifting to 20 kg with no payload: the check is sharp.
+* overparametrizing ARC: 1.07, 1.02, 0.80; with 30 kg 1.05, 0.20, 0.40.
+* independent ARC: 0.85, 2.36, 2.99 (its J estimates drift up with the velocity noise; README): xfail,
+  strict, so that a change that fixes it turns this red.
 """
 
 import os
@@ -27,12 +27,13 @@ GROWTH = 1.2
 CYCLES = 10
 MOTION = ReferenceMotion(cycles=CYCLES)
 NOISE_LOAD = CASES["noise"].override({"name": "noise_load", "plant.payload": 30.0})   # the noise case with 30 kg
-RUNS = {
-    ("observer", "noise"): {},
-    ("observer", "noise_load"): {},
-    ("observer_gradient", "noise"): {"payload_estimator": "gradient"},
-    ("overparam", "noise"): {},
-    ("independent", "noise"): {},
+RUNS = {   # (name, case): (gain set, options over it)
+    ("observer", "noise"): ("tuned", {}),
+    ("observer", "noise_load"): ("tuned", {}),
+    ("observer_gradient", "noise"): ("paper", {"payload_estimator": "gradient"}),
+    ("overparam", "noise"): ("tuned", {}),
+    ("overparam", "noise_load"): ("tuned", {}),
+    ("independent", "noise"): ("tuned", {}),
 }
 
 
@@ -47,8 +48,9 @@ def cycle_errors(run, motion=MOTION) -> np.ndarray:
 def _run(key):
     name, case = key
     controller = "observer" if name == "observer_gradient" else name
-    r = run_case(NOISE_LOAD if case == "noise_load" else case, controller, reference=MOTION,
-                 controller_options=RUNS[key])
+    gains, options = RUNS[key]
+    r = run_case(NOISE_LOAD if case == "noise_load" else case, controller, gains=gains, reference=MOTION,
+                 controller_options=options)
     assert r.diverged is None, r.diverged
     return key, (cycle_errors(r), dict(zip(r.theta_names, r.theta_hat.max(axis=0))))
 
@@ -80,14 +82,20 @@ def test_the_tracking_error_law_for_the_payload_drifts(long_runs):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured last / first 1.58, 3.82, 1.89; grows without noise too (README)")
 def test_overparam_error_does_not_grow_under_noise(long_runs):
     cyc, _ = long_runs["overparam", "noise"]
     assert np.all(cyc[-1] <= GROWTH * cyc[0]), cyc[[0, -1]]
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured last / first 2.1, 4.4, 1.3: J drifts up with velocity noise (README)")
+def test_overparam_error_with_payload_holds(long_runs):
+    cyc, _ = long_runs["overparam", "noise_load"]
+    assert np.all(cyc[-1] <= GROWTH * cyc[0]), cyc[[0, -1]]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="measured last / first 0.85, 2.36, 2.99 with the tuned gains: J drifts up "
+                                       "with velocity noise (README)")
 def test_independent_error_does_not_grow_under_noise(long_runs):
     cyc, _ = long_runs["independent", "noise"]
     assert np.all(cyc[-1] <= GROWTH * cyc[0]), cyc[[0, -1]]

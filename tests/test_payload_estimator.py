@@ -162,7 +162,7 @@ def test_paper_cases_end_at_the_payload(study_runs, case):
 
 def _scenario_run(name):
     case, ref = SCENARIOS[name]
-    return name, run_case(case, "observer", reference=ref)
+    return name, run_case(case, "observer", gains="paper", reference=ref)
 
 
 @pytest.fixture(scope="module")

@@ -125,14 +125,15 @@ def test_spool_at_a_megahertz_is_the_ideal_valve(params):
     spool reaches the held command within one step and the flow uses the spool at the end of it)."""
     from hydroarc_mj.simulation import run_case
 
-    ideal = run_case("no_load", "observer", params=params)
+    ideal = run_case("no_load", "observer", gains="paper", params=params)
     for model in ("second_order", "first_order"):
-        fast = run_case("no_load", "observer", params=params.replace(valve_bandwidth_hz=1e6, valve_model=model))
+        fast = run_case("no_load", "observer", gains="paper",
+                        params=params.replace(valve_bandwidth_hz=1e6, valve_model=model))
         assert fast.diverged is None and fast.q.shape == ideal.q.shape
         assert np.max(np.abs(fast.q - ideal.q)) < 1e-6, (model, np.max(np.abs(fast.q - ideal.q)))
     # a 200 Hz spool is not the ideal valve (so the comparison can tell): over the run it departs by
     # 1.8e-4 rad (measured; 4e-6 rad over the first second only)
-    slow = run_case("no_load", "observer", params=params.replace(valve_bandwidth_hz=200.0))
+    slow = run_case("no_load", "observer", gains="paper", params=params.replace(valve_bandwidth_hz=200.0))
     assert np.max(np.abs(slow.q - ideal.q)) > 1e-5
 
 
@@ -493,7 +494,7 @@ def _short_study_run(job):
     from hydroarc_mj.simulation import run_case
 
     name, controller = job
-    r = run_case("load", controller, params=default_params().replace(**LARGEST[name]), duration=2.0)
+    r = run_case("load", controller, gains="paper", params=default_params().replace(**LARGEST[name]), duration=2.0)
     return name, controller, r.diverged, bool(np.all(np.isfinite(r.q))), r.t.size
 
 

@@ -50,7 +50,7 @@ registry.register(TEST_CONTROLLER, ProportionalValve)
 
 @pytest.fixture(scope="module")
 def run():
-    return run_case("load", TEST_CONTROLLER, duration=DURATION)
+    return run_case("load", TEST_CONTROLLER, gains="paper", duration=DURATION)
 
 
 @pytest.fixture(scope="module")
@@ -179,7 +179,7 @@ def test_recording_is_small(rrd, run):
 
 
 def test_noise_case_logs_measured_angles(tmp_path):
-    res = run_case("noise", TEST_CONTROLLER, duration=0.05)
+    res = run_case("noise", TEST_CONTROLLER, gains="paper", duration=0.05)
     path = recording.record_run(res, tmp_path / "noise.rrd")
     q = [ch for ch in RrdReader(path).stream().to_chunks()
          if ch.entity_path.lstrip("/") == recording.entity_q("stick") and not ch.is_static]
@@ -254,7 +254,7 @@ def adaptive(tmp_path_factory):
     """controller -> (run, chunks) for the observer-based and the overparametrizing ARC in the load case."""
     out = {}
     for name in ("observer", "overparam"):
-        res = run_case("load", name, duration=ESTIMATE_DURATION)
+        res = run_case("load", name, gains="paper", duration=ESTIMATE_DURATION)
         out[name] = res, read_chunks(recording.record_run(res, tmp_path_factory.mktemp(name) / f"{name}.rrd"))
     return out
 
@@ -266,7 +266,7 @@ def estimate_entities(chunks) -> set:
 
 def test_payload_is_drawn_only_with_a_payload(chunks, tmp_path):
     assert "world/arm/payload" in chunks   # the load case: 30 kg
-    res = run_case("no_load", TEST_CONTROLLER, duration=0.05)
+    res = run_case("no_load", TEST_CONTROLLER, gains="paper", duration=0.05)
     bare = read_chunks(recording.record_run(res, tmp_path / "no_load.rrd"))
     assert "world/arm/payload" not in bare and "world/arm/stick" in bare
 

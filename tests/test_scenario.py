@@ -87,13 +87,13 @@ def test_bad_scenario_exits_2_with_one_message_naming_file_key_and_range(tmp_pat
 def test_the_python_api_refuses_the_same_with_value_errors():
     # a motion far outside the stick's range, run as a new user would: refused, naming the field and the range
     with pytest.raises(ValueError, match=r"motion\.q_goal: stick 1 rad is outside its joint range \[-2\.27, -0\.87\]"):
-        run_case("no_load", "pid", reference=ReferenceMotion(q_goal=(0, 0, 1.0)))
+        run_case("no_load", "pid", gains="paper", reference=ReferenceMotion(q_goal=(0, 0, 1.0)))
     with pytest.raises(ValueError, match=r"ReferenceMotion\.q_goal: stick 1 rad is outside its joint range"):
         ReferenceMotion(q_goal=(0, 0, 1.0)).check_within(HydraulicArm().joint_range)
     with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['bogus'\]; the fields are \['A1'"):
         ArmParams.from_file(bogus=1)
     with pytest.raises(ValueError, match=r"unknown option\(s\) \['gain'\]; its options are \['kp'"):
-        run_case("no_load", "pid", duration=0.01, controller_options={"gain": 1.0})
+        run_case("no_load", "pid", gains="paper", duration=0.01, controller_options={"gain": 1.0})
     with pytest.raises(ValueError, match=r"plant\.payload: must be in \[0, 1000\] kg; got -1"):
         CASES["load"].override({"plant.payload": -1.0})
     with pytest.raises(ValueError, match=r"ReferenceMotion\.q_start must be 3 finite angles"):
@@ -168,6 +168,7 @@ torque = [20.0, -50.0, 30.0]
 [controller]
 name = "observer"
 rate = 1000.0
+gain_set = "paper"
 gains = { K2 = [620, 500, 480] }
 nominal = { beta_e = 2.7148e8, Ps = 6.9e6 }
 """
@@ -196,7 +197,7 @@ def test_scenario_file_reproduces_the_run_bit_for_bit(tmp_path, capsys):
                                       "sensors.noise": {"q": 2e-5, "qd": 2e-3, "P": 5e3},
                                       "disturbance.torque": [20.0, -50.0, 30.0]})
     true = default_params().replace(beta_e=2.0e8, Ps=7.5e6, coulomb_friction=(100.0, 100.0, 100.0))
-    via_run_case = run_case(base, "observer", duration=0.6, seed=3, params=true,
+    via_run_case = run_case(base, "observer", gains="paper", duration=0.6, seed=3, params=true,
                             nominal_params=true.replace(beta_e=2.7148e8, Ps=6.9e6),
                             reference=ReferenceMotion(q_start=(0.2, 0.0, -1.8), q_goal=(-0.4, 0.5, -1.1), v_max=0.5,
                                                       a_max=4.0, cycles=2),
@@ -215,7 +216,7 @@ def via_run_case_id(base, true):
                           "controller.nominal": {"beta_e": 2.7148e8, "Ps": 6.9e6},
                           "motion": {"q_start": [0.2, 0.0, -1.8], "q_goal": [-0.4, 0.5, -1.1], "v_max": 0.5,
                                      "a_max": 4.0, "cycles": 2},
-                          "controller.gains": {"K2": [620, 500, 480]}}).run_id()
+                          "controller.gain_set": "paper", "controller.gains": {"K2": [620, 500, 480]}}).run_id()
 
 
 # ----------------------------------------------------------------------------- seeds and sensor noise

@@ -45,12 +45,13 @@ def test_study_writes_every_file(study):
     out, proc = study
     names = {p.name for p in out.iterdir()}
     for ctrl in ("independent", "observer"):
-        for ext in ("npz", "json", "rrd"):
-            assert f"no_load-{ctrl}.{ext}" in names
+        for ext in ("npz", "json", "rrd"):   # tuned gains without a suffix, paper gains with one
+            assert {f"no_load-{ctrl}.{ext}", f"no_load-{ctrl}-paper.{ext}"} <= names
     assert {"summary.md", "summary.csv", "summary.json"} <= names
-    assert {"fig2_desired_trajectories.png", "fig3_5_tracking_error_no_load.png",
-            "fig6_valve_swing_no_load.png"} <= names
-    assert not any("load-" in n and not n.startswith("no_load") for n in names), "only the selected case"
+    assert {"fig2_desired_trajectories.png", "fig3_5_tracking_error_no_load.png", "fig6_valve_swing_no_load.png",
+            "fig3_5_tracking_error_no_load-paper.png", "fig6_valve_swing_no_load-paper.png"} <= names
+    assert not any(n.startswith(("load", "noise")) or "_load" in n and "no_load" not in n for n in names), \
+        "only the selected case"
     for png in out.glob("*.png"):
         assert 5e3 < png.stat().st_size < 300e3, png.name
     assert "observer ARC max|e| after 0.5 s" in proc.stdout
@@ -61,9 +62,15 @@ def test_summary_matches_run_files(study):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["study"]["cases"] == ["no_load"]
     assert summary["study"]["controllers"] == ["independent", "observer"]
+    assert summary["study"]["gain_sets"] == ["tuned", "paper"]
     for ctrl in ("independent", "observer"):
         run = json.loads((out / f"no_load-{ctrl}.json").read_text())
+        assert run["gain_set"] == "tuned"
         assert summary["runs"]["no_load"][ctrl]["max_abs_e_after_0.5s"] == run["max_abs_e_after_0.5s"]
+        paper = json.loads((out / f"no_load-{ctrl}-paper.json").read_text())
+        assert paper["gain_set"] == "paper"
+        assert summary["runs_by_gain_set"]["paper"]["no_load"][ctrl]["max_abs_e_after_0.5s"] == \
+            paper["max_abs_e_after_0.5s"]
         assert run["samples"] == 601
         arrays = np.load(out / f"no_load-{ctrl}.npz")
         assert np.max(np.abs(arrays["q"] - arrays["q_des"]), axis=0).tolist() == run["max_abs_e"]
@@ -75,10 +82,12 @@ def test_summary_matches_run_files(study):
     factors = finding["measured"]["factor_independent_over_observer"]
     assert list(factors.values()) == pytest.approx([a / b for a, b in zip(ind, obs)])
     assert finding["reproduced"] == all(f >= 5 for f in factors.values())
+    assert [f["id"] for f in summary["findings_by_gain_set"]["paper"]] == ["no_load:observer_vs_independent"]
     rows = (out / "summary.csv").read_text().strip().splitlines()
-    assert len(rows) == 1 + 2 * 3   # header, 2 runs x 3 joints
+    assert len(rows) == 1 + 2 * 2 * 3   # header, 2 controllers x 2 gain sets x 3 joints
     md = (out / "summary.md").read_text()
-    assert "## Findings of the paper" in md and "independent" in md and "observer" in md
+    assert "## Findings of the paper, tuned gains" in md and "## Findings of the paper, paper gains" in md
+    assert "independent" in md and "observer" in md
 
 
 def test_refuses_non_empty_folder_and_overwrite_clears(study):

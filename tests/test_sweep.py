@@ -20,8 +20,9 @@ import pytest
 from hydroarc_mj import cli, registry
 from hydroarc_mj import sweep as sweep_module
 from hydroarc_mj.controller import Controller
+from hydroarc_mj.scenario import ScenarioError
 from hydroarc_mj.simulation import ERROR_KEY
-from hydroarc_mj.sweep import JOURNAL, TABLE, RunTable, load_sweep, read_table, run_sweep, table_schema
+from hydroarc_mj.sweep import JOURNAL, TABLE, RunTable, load_sweep, read_table, run_sweep, sweep_from_dict, table_schema
 from hydroarc_mj.sweep import run_task as _run_task
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -386,3 +387,26 @@ def test_sweep_through_a_scheduler_survives_a_killed_worker(real_cluster, tmp_pa
     assert lost["worker"] != w1
     assert {r["worker"] for r in rows} == {w1, next(a for a, w in info.items() if w["name"] == "w2")}
     assert "16 runs: 16 computed now" in stdout
+
+
+def test_robustness_study_pins_the_belief_and_writes_the_tuned_gains_into_each_run():
+    """scenarios/studies/robustness.toml: 1000 runs; the controllers believe the base arm's beta_e and
+    friction whatever the draw, and each run's scenario carries its controller's resolved gain set."""
+    from controllers.gain_sets import tuned_records
+    from hydroarc_mj.assets import SCENARIO_DIR
+    from hydroarc_mj.params import default_params
+
+    sw = load_sweep(SCENARIO_DIR / "studies" / "robustness.toml")
+    assert len(sw.runs) == 1000 and sw.controllers == registry.builtin_names()
+    base = default_params()
+    betas = set()
+    for spec in sw.runs[:50]:
+        sc = json.loads(spec.scenario_json)
+        assert sc["controller"]["nominal"] == {"beta_e": base.beta_e, "coulomb_friction": list(base.coulomb_friction)}
+        assert sc["controller"]["gain_set"] == "tuned"
+        assert sc["controller"]["gains"] == tuned_records()[spec.controller]["gains"]
+        betas.add(sc["plant"]["params"]["beta_e"])
+        assert 1.8e8 <= sc["plant"]["params"]["beta_e"] <= 3.6e8 and 0 <= sc["plant"]["payload"] <= 60
+    assert len(betas) == 10   # 10 draws in the first 50 runs (5 controllers each)
+    with pytest.raises(ScenarioError, match="believe_base: 'nope' is not an arm parameter"):
+        sweep_from_dict({"base": {"controller": {"name": "pid"}}, "believe_base": ["nope"]})

@@ -1,13 +1,14 @@
 """Closed-loop tracking of the coordinated ARCs and the paper's findings, from the study's real runs.
 
-Every bound is 1.4x a value measured with the default gains (plant step 0.125 ms, controller 1 kHz),
-from the one table in ``tests/measured_bounds.py``. Where a finding of the paper does not reproduce,
-the test asserts what was measured (README, "Findings"), so that a change either way is noticed.
+Every bound is 1.4x a value measured with the paper gains, or with the tuned gains for the tuned runs (plant
+step 0.125 ms, controller 1 kHz), from the one table in ``tests/measured_bounds.py``. Where a finding of the
+paper does not reproduce, the test asserts what was measured (README, "Findings"), so that a change either
+way is noticed.
 """
 
 import numpy as np
 import pytest
-from measured_bounds import LATE, MARGIN, MEASURED, RMS  # tests/ is on sys.path (pytest rootdir)
+from measured_bounds import LATE, MARGIN, MEASURED, MEASURED_TUNED, RMS  # tests/ is on sys.path (pytest rootdir)
 
 from hydroarc_mj.cases import CASES
 from hydroarc_mj.findings import paper_findings
@@ -35,6 +36,29 @@ def test_tracking_within_measured_bounds(study_runs, case, controller):
     late, rms = MEASURED[case, controller]
     assert np.all(np.array(m[LATE]) <= MARGIN * np.array(late)), m[LATE]
     assert np.all(np.array(m[RMS]) <= MARGIN * np.array(rms)), m[RMS]
+
+
+@pytest.mark.parametrize("case, controller", sorted(MEASURED_TUNED))
+def test_tuned_tracking_within_measured_bounds(tuned_study_runs, case, controller):
+    """The tuned gains' runs, against bounds measured from those runs (not the paper gains')."""
+    m = tuned_study_runs[case, controller].metrics()
+    assert m["diverged"] is None and m["gain_set"] == "tuned"
+    late, rms = MEASURED_TUNED[case, controller]
+    assert np.all(np.array(m[LATE]) <= MARGIN * np.array(late)), m[LATE]
+    assert np.all(np.array(m[RMS]) <= MARGIN * np.array(rms)), m[RMS]
+
+
+def test_tuned_runs_keep_the_tuning_constraints(tuned_study_runs):
+    """What tuning promised: the noise case's valve at most 1000 V/s per joint, at most 1 % of samples at
+    the valve limit in any training case."""
+    from hydroarc_mj.simulation import SATURATION_KEY
+    from hydroarc_mj.tuning import SATURATION_LIMIT, TV_LIMIT
+
+    for (case, ctrl), r in tuned_study_runs.items():
+        m = r.metrics()
+        if case == "noise":
+            assert max(m[TV_KEY]) <= TV_LIMIT, (ctrl, m[TV_KEY])
+        assert max(m[SATURATION_KEY]) <= SATURATION_LIMIT, (case, ctrl, m[SATURATION_KEY])
 
 
 def test_every_run_commands_in_range_and_estimates_in_bounds(study_runs):
@@ -114,7 +138,7 @@ PARAMETRIC = CASES["load"].override({"name": "parametric", "plant.params.coulomb
 
 def _cycle_errors(controller, **options):
     ref = ReferenceMotion(cycles=3)
-    r = run_case(PARAMETRIC, controller, reference=ref, controller_options=options)
+    r = run_case(PARAMETRIC, controller, gains="paper", reference=ref, controller_options=options)
     assert r.diverged is None
     period = ref.t_rest + 2 * ref.move_time + ref.t_dwell
     e = np.abs(r.e)
@@ -136,7 +160,7 @@ def test_adaptation_reduces_error_over_repeated_motion(controller):
 
 
 def _late_error(controller, **options):
-    m = run_case("no_load", controller, controller_options=options).metrics()
+    m = run_case("no_load", controller, gains="paper", controller_options=options).metrics()
     return m["diverged"], np.array(m[LATE])
 
 
