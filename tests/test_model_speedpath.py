@@ -5,7 +5,7 @@
 ``observer_accel``, ``adjugate_model``) evaluate it in float and in complex arithmetic. Checked here
 at random states, float and complex (a finite imaginary part, so every complex product counts):
 
-* every term against ``_Reference``: the pre-issue-5 formulation (world frames by matrix products,
+* every term against ``_Reference``: the earlier formulation (world frames by matrix products,
   point Jacobians and their closed-form q-derivatives, Christoffel sum over the full dM/dq) in plain
   numpy, to 1e-12 of each array's largest entry (measured: <= 4e-15);
 * independent of any shared formulation: dM/dq_k and dx/dq against complex-step derivatives of M and
