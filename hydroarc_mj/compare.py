@@ -20,13 +20,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from . import registry
 from .assets import SCENARIO_DIR
 from .cases import CASES, PAPER_CASES
 from .scenario import Scenario, load_scenario
 from .simulation import ERROR_KEY, PAYLOAD_KEY, SATURATION_KEY, TV_KEY
+from .summary import strict_json
+from .tuning import geometric_mean, map_runs
 
 HELDOUT_DIR = SCENARIO_DIR / "heldout"
 COMPARE_GAIN_SETS = ("tuned", "paper")
@@ -45,11 +45,6 @@ def comparison_scenarios() -> dict[str, tuple[str, Scenario]]:
     return out
 
 
-def geometric_mean(values) -> float:
-    v = np.asarray(values, float)
-    return float(np.exp(np.mean(np.log(np.maximum(v, 1e-12))))) if v.size and np.all(np.isfinite(v)) else math.nan
-
-
 @dataclass
 class CompareReport:
     out: Path
@@ -61,8 +56,6 @@ class CompareReport:
 def run_compare(out, controllers=None, gain_sets=None, client=None, scenarios=None,
                 duration: float | None = None) -> CompareReport:
     """Run the comparison into ``out`` (see the module docstring); ``client`` a Dask client (None: here)."""
-    from .tuning import run_metrics
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ctrls = list(dict.fromkeys(controllers or registry.builtin_names()))
@@ -84,10 +77,7 @@ def run_compare(out, controllers=None, gain_sets=None, client=None, scenarios=No
                 tasks.append((dict(scenario=name, split=split, controller=ctrl, gain_set=gs, resolved=resolved,
                                    payload=sc.plant.payload), sc.override(changes).canonical_json()))
     t0 = time.perf_counter()
-    if client is None:
-        results = [run_metrics(js) for _, js in tasks]
-    else:
-        results = client.gather(client.map(run_metrics, [js for _, js in tasks], pure=False))
+    results = map_runs([js for _, js in tasks], client)
     wall = time.perf_counter() - t0
     rows = [dict(key, metrics=m) for (key, _), m in zip(tasks, results)]
     files = [write_json(rows, wall, out / "compare.json"), write_csv(rows, out / "compare.csv"),
@@ -115,16 +105,7 @@ def _f(v, scale=1.0, digits=3) -> str:
 
 
 def write_json(rows, wall, path: Path) -> Path:
-    def clean(o):
-        if isinstance(o, dict):
-            return {str(k): clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        if isinstance(o, float):
-            return o if math.isfinite(o) else None
-        return o
-
-    path.write_text(json.dumps(clean({"wall_s": wall, "runs": rows}), indent=1))
+    path.write_text(json.dumps(strict_json({"wall_s": wall, "runs": rows}), indent=1))
     return path
 
 

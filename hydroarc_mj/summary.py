@@ -22,12 +22,12 @@ def failed_metrics(case: str, controller: str, error: str) -> dict:
             "wall_time_s": 0.0, "diverged": f"run failed: {error}", "cavitation_samples": 0, "failed": True}
 
 
-def _clean(obj):
+def strict_json(obj):
     """NaN/inf -> None and numpy scalars -> Python, so that summary.json is strict JSON."""
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): strict_json(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [strict_json(v) for v in obj]
     if isinstance(obj, (np.floating, float)):
         return float(obj) if math.isfinite(obj) else None
     if isinstance(obj, np.integer):
@@ -123,7 +123,7 @@ def write_summary(out: Path, metrics_by_set: dict, findings_by_set: dict, info: 
                                     m.get("duration"), _status(m)])
 
     json_path = out / "summary.json"
-    json_path.write_text(json.dumps(_clean({"study": info, "runs": metrics_by_set[headline],
+    json_path.write_text(json.dumps(strict_json({"study": info, "runs": metrics_by_set[headline],
                                             "findings": findings_by_set[headline],
                                             "runs_by_gain_set": metrics_by_set,
                                             "findings_by_gain_set": findings_by_set}), indent=2))

@@ -59,6 +59,7 @@ from .scenario import (
     Scenario,
     ScenarioError,
     StrictTable,
+    _plain,
     controller_options,
     error_from_validation,
     format_path,
@@ -352,28 +353,22 @@ def expand(definition: SweepFile, base: Scenario, source=None) -> Sweep:
     for name in definition.believe_base:
         if not hasattr(base_params, name) or name.startswith("_"):
             raise ScenarioError(("believe_base",), f"{name!r} is not an arm parameter (an ArmParams field)", source)
-        value = getattr(base_params, name)
-        believed[f"controller.nominal.{name}"] = value.tolist() if hasattr(value, "tolist") else (
-            list(value) if isinstance(value, tuple) else value)
+        believed[f"controller.nominal.{name}"] = _plain(getattr(base_params, name))
+    # each controller's gain set resolved once, its gains written out: a run's id changes with its gains
+    ctrl_gains = {}
+    for ctrl in controllers:
+        given = definition.gains.get(ctrl, base.controller.gains if ctrl == base.controller.name else {})
+        try:
+            gain_set, options = controller_options(ctrl, base.controller.gain_set, dict(given))
+            ctrl_gains[ctrl] = {"controller.gain_set": gain_set, "controller.gains": options}
+        except ValueError:   # an unknown controller or gain set: the scenario's own check names it below
+            ctrl_gains[ctrl] = {"controller.gains": dict(given)}
     runs, seen, duplicates = [], set(), 0
     combos = list(itertools.product(*(definition.grid[p] for p in grid_paths)))
     for combo in combos:
         for i in range(samples):
             for ctrl in controllers:
-                changes = {"controller.name": ctrl}
-                if ctrl in definition.gains:
-                    gains = definition.gains[ctrl]
-                elif ctrl != base.controller.name:
-                    gains = {}
-                else:
-                    gains = base.controller.gains
-                # the gain set resolved here, its gains written out: a run's id changes with its gains
-                changes["controller.gains"] = dict(gains)
-                try:
-                    changes["controller.gain_set"], changes["controller.gains"] = controller_options(
-                        ctrl, base.controller.gain_set, dict(gains))
-                except ValueError:
-                    pass   # an unknown controller or gain set: the scenario's own check names it below
+                changes = {"controller.name": ctrl, **ctrl_gains[ctrl]}
                 inputs = {}
                 for path, value in zip(grid_paths, combo):
                     changes[path] = value

@@ -74,15 +74,14 @@ def error_vs_inputs(rows, sweep, path: Path) -> Path | None:
             y = 1e3 * np.array([r[ERROR_KEY] for r in mine])
             colour = COLOURS[k % len(COLOURS)]
             # grid inputs: controllers side by side around each value, and a line through their medians
-            dx = (k - (len(ctrls) - 1) / 2) * 0.02 * span if discrete else 0.0
-            if logx:
-                x, dx = x * 1.03 ** (k - (len(ctrls) - 1) / 2), 0.0
-            ax.scatter(x + dx, y, s=10 if len(mine) > 50 else 18, alpha=0.45 if len(mine) > 50 else 0.8,
+            # (on a log axis by a factor, else by a share of the span)
+            offset = k - (len(ctrls) - 1) / 2
+            scale, dx = (1.03 ** offset, 0.0) if logx else (1.0, offset * 0.02 * span if discrete else 0.0)
+            ax.scatter(x * scale + dx, y, s=10 if len(mine) > 50 else 18, alpha=0.45 if len(mine) > 50 else 0.8,
                        color=colour, edgecolors="none", label=ctrl)
             if discrete and len(values) > 1:
-                xv = np.array(values, float) * (x[0] / float(mine[0][col]) if logx else 1.0) + dx
-                med = [np.median(y[np.isclose(x, v)]) if np.any(np.isclose(x, v)) else np.nan for v in xv]
-                ax.plot(xv, med, color=colour, lw=1.2)
+                med = [np.median(y[x == v]) if np.any(x == v) else np.nan for v in values]
+                ax.plot(np.array(values, float) * scale + dx, med, color=colour, lw=1.2)
             elif not discrete and len(mine) >= 4 * TREND_BINS:
                 # the trend of many draws: medians of x and y in bins of equal counts
                 order = np.argsort(x)

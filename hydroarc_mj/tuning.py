@@ -29,6 +29,7 @@ file such as ``controllers/tuned_gains.toml``).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import sys
@@ -41,7 +42,7 @@ import numpy as np
 from . import registry
 from .cases import PAPER_CASES, get_case
 from .controller import Gain
-from .params import JOINT_NAMES, default_params
+from .params import default_params
 from .simulation import ERROR_KEY, SATURATION_KEY, TV_KEY
 
 TRAINING_CASES = PAPER_CASES          # the scenarios tuning sees; scenarios/heldout/ it never does
@@ -85,30 +86,27 @@ def search_space(name: str) -> dict[str, Gain]:
     return space
 
 
-def _bounds(g: Gain) -> list[tuple[float, float]]:
-    lo = np.broadcast_to(np.asarray(g.low, float), (g.size,))
-    hi = np.broadcast_to(np.asarray(g.high, float), (g.size,))
-    return list(zip(lo.tolist(), hi.tolist()))
+def _entries(space: dict[str, Gain]):
+    """(option, index, Optuna name, low, high) of every entry of a search space (``k1`` for a scalar,
+    ``K2[0]``.. per entry of a vector); an entry with low == high is held there."""
+    for opt, g in space.items():
+        lo = np.broadcast_to(np.asarray(g.low, float), (g.size,)).tolist()
+        hi = np.broadcast_to(np.asarray(g.high, float), (g.size,)).tolist()
+        for i in range(g.size):
+            yield opt, i, opt if g.size == 1 else f"{opt}[{i}]", lo[i], hi[i]
 
 
 def parameter_names(space: dict[str, Gain]) -> list[str]:
     """Optuna's parameter names: ``k1`` for a scalar, ``K2[0]``.. per searched entry (held ones left out)."""
-    names = []
-    for opt, g in space.items():
-        for i, (lo, hi) in enumerate(_bounds(g)):
-            if lo != hi:
-                names.append(opt if g.size == 1 else f"{opt}[{i}]")
-    return names
+    return [key for _, _, key, lo, hi in _entries(space) if lo != hi]
 
 
 def options_from_params(space: dict[str, Gain], params: dict) -> dict:
     """Controller options from Optuna's parameters (held entries at their value)."""
-    out = {}
-    for opt, g in space.items():
-        vals = [lo if lo == hi else params[opt if g.size == 1 else f"{opt}[{i}]"]
-                for i, (lo, hi) in enumerate(_bounds(g))]
-        out[opt] = float(vals[0]) if g.size == 1 else [float(v) for v in vals]
-    return out
+    vals: dict = {}
+    for opt, _, key, lo, hi in _entries(space):
+        vals.setdefault(opt, []).append(float(lo if lo == hi else params[key]))
+    return {opt: v[0] if space[opt].size == 1 else v for opt, v in vals.items()}
 
 
 def default_params_of(name: str, space: dict[str, Gain]) -> dict:
@@ -116,21 +114,15 @@ def default_params_of(name: str, space: dict[str, Gain]) -> dict:
     import inspect
 
     sig = inspect.signature(registry.factory(name))
-    out = {}
-    for opt, g in space.items():
-        default = sig.parameters[opt].default
-        vals = np.broadcast_to(np.asarray(default, float), (g.size,))
-        for i, (lo, hi) in enumerate(_bounds(g)):
-            if lo != hi:
-                out[opt if g.size == 1 else f"{opt}[{i}]"] = float(np.clip(vals[i], lo, hi))
-    return out
+    defaults = {opt: np.broadcast_to(np.asarray(sig.parameters[opt].default, float), (g.size,))
+                for opt, g in space.items()}
+    return {key: float(np.clip(defaults[opt][i], lo, hi)) for opt, i, key, lo, hi in _entries(space) if lo != hi}
 
 
 def _suggest(trial, space: dict[str, Gain]) -> dict:
-    for opt, g in space.items():
-        for i, (lo, hi) in enumerate(_bounds(g)):
-            if lo != hi:
-                trial.suggest_float(opt if g.size == 1 else f"{opt}[{i}]", lo, hi, log=g.log)
+    for opt, _, key, lo, hi in _entries(space):
+        if lo != hi:
+            trial.suggest_float(key, lo, hi, log=space[opt].log)
     return options_from_params(space, trial.params)
 
 
@@ -163,6 +155,19 @@ def run_metrics(scenario_json: str) -> dict:
         return {"error": f"{type(exc).__name__}: {exc}", "failed": True}
 
 
+def map_runs(scenario_jsons: list, client=None) -> list:
+    """:func:`run_metrics` of every scenario JSON, in order: on ``client``'s Dask cluster, or here (None)."""
+    if client is None:
+        return [run_metrics(js) for js in scenario_jsons]
+    return client.gather(client.map(run_metrics, list(scenario_jsons), pure=False))
+
+
+def geometric_mean(values) -> float:
+    """exp(mean(log v)) with v floored at 1e-12; NaN for no values or a non-finite one."""
+    v = np.asarray(values, float)
+    return float(np.exp(np.mean(np.log(np.maximum(v, 1e-12))))) if v.size and np.all(np.isfinite(v)) else math.nan
+
+
 def _bad(m: dict) -> bool:
     return bool(m.get("failed") or m.get("diverged")) or not np.all(np.isfinite(m.get(ERROR_KEY, [math.nan])))
 
@@ -174,8 +179,7 @@ def score(metrics: dict) -> Evaluation:
     if any(_bad(m) for m in nominal):
         objective = INFEASIBLE_OBJECTIVE
     else:
-        errors = np.concatenate([np.asarray(m[ERROR_KEY], float) for m in nominal])
-        objective = float(np.exp(np.mean(np.log(np.maximum(errors, 1e-12)))))
+        objective = geometric_mean(np.concatenate([np.asarray(m[ERROR_KEY], float) for m in nominal]))
     noise = metrics[(NOISE_CASE, "nominal")]
     tv = max(noise.get(TV_KEY) or [math.inf]) if not _bad(noise) else math.inf
     sat = max((max(m.get(SATURATION_KEY) or [0.0]) if not _bad(m) else 1.0) for m in nominal)
@@ -195,11 +199,7 @@ def score(metrics: dict) -> Evaluation:
 def evaluate(name: str, options: dict, client=None) -> Evaluation:
     """Controller ``name`` with ``options`` on the training scenarios (on ``client``'s cluster, or here)."""
     runs = training_scenarios(name, options)
-    if client is None:
-        results = [run_metrics(js) for _, js in runs]
-    else:
-        futures = client.map(run_metrics, [js for _, js in runs], pure=False)
-        results = client.gather(futures)
+    results = map_runs([js for _, js in runs], client)
     return score({key: m for (key, _), m in zip(runs, results)})
 
 
@@ -343,18 +343,12 @@ def merge_record(name: str, record: dict, gain_file: Path) -> Path:
 
     gain_file = Path(gain_file)
     text = gain_file.read_text() if gain_file.exists() else ""
-    header = "".join(line + "\n" for line in text.splitlines() if line.startswith("#") and not line.startswith("# ["))
-    header = header.split("\n\n")[0] if header else ""
+    header = "".join(line + "\n" for line in itertools.takewhile(lambda t: t.startswith("#"), text.splitlines()))
     data = tomllib.loads(text) if text else {}
     data[name] = record
     gain_file.write_text(header + ("\n" if header else "") + tomli_w.dumps(dict(sorted(data.items()))))
     return gain_file
 
 
-def recorded_evaluation(name: str, record: dict) -> Evaluation:
-    """The committed record's gains evaluated again (for the check that they reproduce its objective)."""
-    return evaluate(name, dict(record["gains"]))
-
-
-__all__ = ["CONSTRAINTS", "Evaluation", "JOINT_NAMES", "TRAINING_CASES", "TuningError", "evaluate", "score",
-           "search_space", "tune"]
+__all__ = ["CONSTRAINTS", "Evaluation", "TRAINING_CASES", "TuningError", "evaluate", "score", "search_space",
+           "tune"]
