@@ -40,6 +40,26 @@ Step 2.  z3 = P_L - P_Ld,  dP_L/dt = beta_e (Q_L - (A1^2/V1 + A2^2/V2) xd),
     tau = phi2 z2 only (a choice made here): the theta~ that dP_Ldu carries through qdd - qdd^ is
     also left to the robust term instead of adding phi3 z3 to tau.
 
+The inertia law under sensor noise (what is added to the textbook law, both options):
+* ``j_regressor="delayed"``: the J regressor's qdd_r is taken with the previous sample's measured
+  velocity, qdd_r,k-1 = qdd_d,k - k1 (qd_k-1 - qd_d,k). With the current sample's, qdd_r and z2 carry the
+  same velocity noise n (qdd_r holds -k1 n, z2 holds n), so E[-qdd_r z2] holds +k1 sigma_qd^2 and J^
+  climbs for as long as the run lasts (gamma_J k1 sigma_qd^2, about 2 kg m^2/s on the boom with the
+  paper's 5e-3 rad/s). White noise one sample apart is uncorrelated (an instrumental variable); what it
+  changes in the law, k1 (qd_k - qd_k-1) ~ k1 dt qdd, is left to the robust term like the rest of Delta.
+* ``j_settle=T``: the J rates decrease as gamma_J / (1 + t/T) (a stochastic-approximation gain,
+  Gamma^-1 growing linearly like a least-squares information): J_i is a constant of the design model,
+  and a constant rate integrates whatever zero-mean noise and unmodelled torque leave in phi z2 forever,
+  while a decreasing one converges. The d_i keep their constant rates: they follow the pose-dependent
+  gravity and coupling (they act as this law's integral action). With Gamma^-1(t) increasing, V_theta
+  gains + J~^2 / (2 gamma_J T) >= 0, bounded by the projection: the ARC's guaranteed tracking bound
+  stands, asymptotic tracking under constant J no longer follows from it. The cost: a payload that
+  changes late in a run is followed slowly (after t = 10 T, at a tenth of the rate).
+Measured (README, "Long runs"): the 10-cycle noisy run's last / first max|e| was 0.85, 2.36, 2.99 with
+the textbook law and its tuned gains (J_boom 32 -> 131 kg m^2); each addition alone did not hold it
+(those gains: delayed regressor 0.45, 0.85, 3.39; a decreasing rate, T = 4 s, 0.66, 0.96, 3.50), both
+together (T = 1 s, gains retuned with the law) 0.72, 1.04, 0.85.
+
 All partial derivatives of P_Ld are in closed form (:func:`desired_load_force`); the cylinder
 geometry x(q) = sqrt(c0 + c1 cos q + c2 sin q) - L0 is exact for a pin linkage about a hinge and
 is fitted once from the nominal model (:class:`CylinderGeometry`).
@@ -60,6 +80,8 @@ from .common import compressibility_flow, copy_into, integrate_projected, triple
 from .gain_sets import CommittedGains
 
 THETA_NAMES = ("J_swing", "J_boom", "J_stick", "d_swing", "d_boom", "d_stick")
+J_REGRESSORS = ("delayed", "measured")   # the qd of the J regressor's qdd_r: the previous sample's or this one's
+DEFAULT_J_SETTLE = 1.0   # [s] T of the decreasing J rates gamma_J / (1 + t/T) (module docstring)
 # Default gains: k1 and the totals k2 + ks2, k3 + ks3 are the paper's observer-based ARC set
 # (k1 = 200, K2 = K3 = diag[310, 250, 240]), split into a linear and a robust part. Tried on the
 # no_load and load cases: k1 = 160 with smaller stick gains (the overparametrising set scaled by
@@ -162,10 +184,14 @@ class IndependentGains(NamedTuple):
     hi: np.ndarray
     comp_scale: float       # 1: model compensation J^ qdd_r + d^ in P_Ld; 0: dropped (ablation)
     dt: float               # controller period [s]
+    delayed: bool           # the J regressor from the previous sample's qd (j_regressor="delayed")
+    j_settle: float         # T [s] of the J rates gamma_J / (1 + t/T); inf: constant rates
 
 
 class IndependentState(NamedTuple):
     theta: np.ndarray       # theta^ = [J (3), d (3)], advanced in place
+    qd_prev: np.ndarray     # (3,) the previous sample's measured qd (the first sample's at the start)
+    samples: np.ndarray     # (1,) samples since reset (t = samples dt)
 
 
 @njit(cache=True)
@@ -182,11 +208,13 @@ def independent_step(fit, hyd, g, state, q, qd, P1, P2, ref):
     rate = np.zeros(2 * n)
     P_Ld = np.empty(n)
     z2 = np.empty(n)
+    qd_J = state.qd_prev if g.delayed else qd
+    j_scale = 1.0 / (1.0 + state.samples[0] * dt / g.j_settle)
     for i in range(n):
-        qdd_r = ref[2, i] - k1 * (qd[i] - ref[1, i])
+        qdd_r = ref[2, i] - k1 * (qd_J[i] - ref[1, i])
         z2[i] = qd[i] - ref[1, i] + k1 * (q[i] - ref[0, i])
         # tau = phi2 z2, phi2 = [-qdd_r, -1] (module docstring)
-        rate[i] = -gamma[i] * qdd_r * z2[i]
+        rate[i] = -gamma[i] * j_scale * qdd_r * z2[i]
         rate[n + i] = -gamma[n + i] * z2[i]
     # the projected rate is what theta^ really does this sample, so it is what dP_Ld/dt uses
     th_new = integrate_projected(theta, rate, g.lo, g.hi, dt)
@@ -206,6 +234,8 @@ def independent_step(fit, hyd, g, state, q, qd, P1, P2, ref):
     QLd = compressibility_flow(x, xd, hyd) + (dPc - xp * z2 - g.k3 * z3) / hyd.beta_e
     u = valve_command(QLd, P1, P2, x, hyd, hyd.u_max)
     copy_into(theta, th_new)
+    copy_into(state.qd_prev, qd)
+    state.samples[0] += 1.0
     return u
 
 
@@ -258,7 +288,9 @@ class IndependentARC(CommittedGains, Controller):
 
     Options: k1 [1/s]; k2, ks2 [N m s/rad] (linear and robust z2 gains); k3, ks3 [1/s]; gamma (6,)
     adaptation rates for [J (3), d (3)]; adapt (False freezes every estimate at its start value, as the
-    coordinated ARCs' option of that name does); model_compensation (False drops J^ qdd_r + d^ from P_Ld).
+    coordinated ARCs' option of that name does); model_compensation (False drops J^ qdd_r + d^ from P_Ld);
+    j_regressor ("delayed" or "measured") and j_settle [s] (inf: constant J rates), the inertia law under
+    noise (module docstring).
     The adaptation bounds and the initial estimate are set at the start pose (the first sample's q_d).
     """
 
@@ -272,8 +304,12 @@ class IndependentARC(CommittedGains, Controller):
 
     def __init__(self, nominal: NominalModel, dt: float, k1=DEFAULT_K1, k2=DEFAULT_K2,
                  ks2=DEFAULT_KS2, k3=DEFAULT_K3, ks3=DEFAULT_KS3, gamma=DEFAULT_GAMMA, adapt: bool = True,
-                 model_compensation: bool = True):
+                 model_compensation: bool = True, j_regressor: str = "delayed", j_settle=DEFAULT_J_SETTLE):
         super().__init__(nominal, dt)
+        if j_regressor not in J_REGRESSORS:
+            raise ValueError(f"controller option j_regressor must be one of {J_REGRESSORS}; got {j_regressor!r}")
+        if isinstance(j_settle, bool) or not (isinstance(j_settle, (int, float)) and j_settle > 0):
+            raise ValueError(f"controller option j_settle must be > 0 [s] (inf: constant J rates); got {j_settle!r}")
         if not (np.isfinite(k1) and k1 > 0):
             raise ValueError(f"controller option k1 must be > 0 [1/s]; got {k1}")
         g = np.asarray(gamma, float)
@@ -282,7 +318,8 @@ class IndependentARC(CommittedGains, Controller):
         self._gains = dict(k1=float(k1), k2=triplet("k2", k2) + triplet("ks2", ks2, positive=False),
                            k3=triplet("k3", k3) + triplet("ks3", ks3, positive=False),
                            gamma=g * (1.0 if adapt else 0.0),
-                           comp_scale=1.0 if model_compensation else 0.0, dt=self.dt)
+                           comp_scale=1.0 if model_compensation else 0.0, dt=self.dt,
+                           delayed=j_regressor == "delayed", j_settle=float(j_settle))
         self.hyd = nominal.hydraulics
         self.fit = fit_cylinders(nominal.dynamics, nominal.joint_range)
         self._bounds = None
@@ -291,7 +328,7 @@ class IndependentARC(CommittedGains, Controller):
         self._bounds, theta0 = parameter_bounds(self.nominal.dynamics, self.nominal.joint_range, meas.reference[0])
         self.gains = IndependentGains(lo=np.ascontiguousarray(self._bounds[:, 0]),
                                       hi=np.ascontiguousarray(self._bounds[:, 1]), **self._gains)
-        self.state = IndependentState(theta0)
+        self.state = IndependentState(theta0, np.array(meas.qd, float), np.zeros(1))
 
     def kernel(self) -> Kernel:
         return Kernel(independent_step, independent_theta, (self.fit, self.hyd, self.gains), self.state)

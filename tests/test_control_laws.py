@@ -415,6 +415,53 @@ def test_independent_adaptation_cancels_the_parameter_error(nominal):
             assert model_error + adaptation == pytest.approx(0.0, abs=1e-7 * abs(model_error)), (t, i)
 
 
+def test_independent_inertia_rates_decrease_and_use_the_previous_velocity(nominal):
+    """The J law (module docstring): rate_J = -gamma_J / (1 + t/T) qdd_r(qd_k-1) z2(qd_k) with t = samples dt,
+    the d law -gamma_d z2 unchanged; by hand at a state where no projection is active."""
+    rng = np.random.default_rng(23)
+    t, R, q, qd, _ = next(_states(rng))
+    T = 0.7
+    ctrl = make_controller("independent", nominal, DT, j_settle=T)
+    g = ctrl._gains
+    P1, P2 = _pressures(nominal, rng.normal(0, 1500, 3), rng)
+    _start(ctrl, q, qd, P1, P2, R)
+    qd_prev = qd + rng.normal(0, 2e-2, 3)
+    ctrl.state.qd_prev[:] = qd_prev
+    ctrl.state.samples[0] = 1234.0
+    th0 = ctrl.state.theta.copy()
+    ctrl.update(t, Measurement(q, qd, P1, P2, R))
+    rate = (ctrl.state.theta - th0) / DT
+    z2 = qd - R[1] + g["k1"] * (q - R[0])
+    qdd_r_prev = R[2] - g["k1"] * (qd_prev - R[1])
+    want_J = -g["gamma"][:3] / (1.0 + 1234 * DT / T) * qdd_r_prev * z2
+    np.testing.assert_allclose(rate[:3], want_J, rtol=1e-6)
+    np.testing.assert_allclose(rate[3:], -g["gamma"][3:] * z2, rtol=1e-9)
+    np.testing.assert_array_equal(ctrl.state.qd_prev, qd)
+    assert ctrl.state.samples[0] == 1235.0
+
+
+@pytest.mark.parametrize("j_regressor, bias", [("measured", 1.0), ("delayed", 0.0)])
+def test_independent_inertia_law_noise_bias(nominal, j_regressor, bias):
+    """White velocity noise n (sigma) on a perfectly tracked rest: with this sample's qd in the J regressor
+    E[rate_J] = gamma_J k1 sigma^2 (qdd_r holds -k1 n, z2 holds n: J^ climbs); with the previous sample's
+    it is 0. Mean over N samples against its standard error, k1 sigma^2 sqrt(2 / N) (constant rates)."""
+    rng = np.random.default_rng(24)
+    R = REF.evaluate(0.0)                   # at rest: qd_d = qdd_d = 0
+    sigma, N = 5e-3, 4000
+    ctrl = make_controller("independent", nominal, DT, j_regressor=j_regressor, j_settle=float("inf"))
+    k1, gamma = ctrl._gains["k1"], ctrl._gains["gamma"]
+    P1, P2 = _pressures(nominal, np.zeros(3), rng)
+    _start(ctrl, R[0].copy(), R[1].copy(), P1, P2, R)
+    th0 = ctrl.state.theta.copy()
+    rates = np.empty((N, 3))
+    for k in range(N):
+        ctrl.state.theta[:] = th0           # no drift of the estimates, no projection
+        ctrl.update(0.0, Measurement(R[0].copy(), R[1] + sigma * rng.standard_normal(3), P1, P2, R))
+        rates[k] = (ctrl.state.theta[:3] - th0[:3]) / DT
+    scaled = rates.mean(axis=0) / (gamma[:3] * k1 * sigma ** 2)
+    np.testing.assert_allclose(scaled, bias, atol=5 * np.sqrt(2.0 / N))
+
+
 @pytest.mark.parametrize("controller", ["observer", "overparam"])
 def test_ls_payload_estimate_is_followed_once_trusted(nominal, controller):
     """payload_estimator="ls": while the estimator's sqrt(P_mm) is above ls_gate the law's m_L keeps the

@@ -122,3 +122,8 @@ def test_bad_options_raise(nominal):
         make_controller("independent", nominal, 1e-3, gamma=[1.0] * 5)
     with pytest.raises(ValueError, match="k3"):
         make_controller("independent", nominal, 1e-3, k3=[1.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match="j_regressor"):
+        make_controller("independent", nominal, 1e-3, j_regressor="filtered")
+    for bad in (0.0, -1.0, float("nan"), True, "1"):
+        with pytest.raises(ValueError, match="j_settle"):
+            make_controller("independent", nominal, 1e-3, j_settle=bad)

@@ -9,8 +9,10 @@ Measured last / first (README, "Long runs"):
   0.93, 0.90. With the paper's gains and tracking-error law for m_L (``payload_estimator="gradient"``):
   1.49, 1.77, 1.55, the estimate drifting to 20 kg with no payload: the check is sharp.
 * overparametrizing ARC: 1.07, 1.02, 0.80; with 30 kg 1.05, 0.20, 0.40.
-* independent ARC: 0.85, 2.36, 2.99 (its J estimates drift up with the velocity noise; README): xfail,
-  strict, so that a change that fixes it turns this red.
+* independent ARC (delayed J regressor, J rates decreasing with T = 1 s): 0.72, 1.04, 0.85; with 30 kg
+  0.68, 0.43, 0.80. With the paper's gains the same law holds too (0.86, 0.69, 0.48), and the textbook J
+  law (this sample's qd in the regressor, constant rates) does not (2.10, 4.38, 1.32, J_boom 32 -> 109
+  kg m^2): the check is sharp, and it is the law that holds, not only the tuned gains.
 """
 
 import os
@@ -34,6 +36,9 @@ RUNS = {   # (name, case): (gain set, options over it)
     ("overparam", "noise"): ("tuned", {}),
     ("overparam", "noise_load"): ("tuned", {}),
     ("independent", "noise"): ("tuned", {}),
+    ("independent", "noise_load"): ("tuned", {}),
+    ("independent_paper", "noise"): ("paper", {}),
+    ("independent_textbook", "noise"): ("paper", {"j_regressor": "measured", "j_settle": float("inf")}),
 }
 
 
@@ -47,7 +52,8 @@ def cycle_errors(run, motion=MOTION) -> np.ndarray:
 
 def _run(key):
     name, case = key
-    controller = "observer" if name == "observer_gradient" else name
+    controller = {"observer_gradient": "observer", "independent_paper": "independent",
+                  "independent_textbook": "independent"}.get(name, name)
     gains, options = RUNS[key]
     r = run_case(NOISE_LOAD if case == "noise_load" else case, controller, gains=gains, reference=MOTION,
                  controller_options=options)
@@ -94,8 +100,23 @@ def test_overparam_error_with_payload_holds(long_runs):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured last / first 0.85, 2.36, 2.99 with the tuned gains: J drifts up "
-                                       "with velocity noise (README)")
 def test_independent_error_does_not_grow_under_noise(long_runs):
     cyc, _ = long_runs["independent", "noise"]
     assert np.all(cyc[-1] <= GROWTH * cyc[0]), cyc[[0, -1]]
+
+
+@pytest.mark.slow
+def test_independent_error_with_payload_improves_or_holds(long_runs):
+    cyc, _ = long_runs["independent", "noise_load"]
+    assert np.all(cyc[-1] <= cyc[0]), cyc[[0, -1]]
+
+
+@pytest.mark.slow
+def test_the_inertia_law_holds_with_the_paper_gains_and_the_textbook_law_does_not(long_runs):
+    """The paper's gains: the default J law holds; this sample's qd in the J regressor and constant J rates
+    grow past GROWTH, J_boom climbing well above the arm's boom inertia (32 kg m^2 at the start pose)."""
+    cyc, _ = long_runs["independent_paper", "noise"]
+    assert np.all(cyc[-1] <= GROWTH * cyc[0]), cyc[[0, -1]]
+    cyc, peak = long_runs["independent_textbook", "noise"]
+    assert np.any(cyc[-1] > GROWTH * cyc[0]), cyc[[0, -1]]
+    assert peak["J_boom"] > 80.0
