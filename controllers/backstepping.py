@@ -48,7 +48,7 @@ from hydroarc_mj.dynamics import rigid_body_terms, solve3
 from hydroarc_mj.loop import no_theta
 
 from .arc_core import step1_errors, virtual_control_rate
-from .common import compressibility_flow, gain, valve_command
+from .common import choice, compressibility_flow, gain, valve_command
 from .gain_sets import CommittedGains
 
 DEFAULT_GAINS = dict(k1=60.0, K2=(12000.0, 12000.0, 4000.0), K3=(300.0, 300.0, 300.0))
@@ -140,8 +140,7 @@ class Backstepping(CommittedGains, Controller):
         if k1 <= 0:
             raise ValueError(f"controller option k1 must be > 0 [1/s]; got {k1}")
         K2, K3 = gain("K2", K2, (3,)), gain("K3", K3, (3,))
-        if acceleration not in ACCELERATIONS:
-            raise ValueError(f"controller option acceleration must be one of {ACCELERATIONS}; got {acceleration!r}")
+        choice("acceleration", acceleration, ACCELERATIONS)
         self.gains = BacksteppingGains(k1, K2, K3, th, 1.0 if acceleration == "model" else 0.0, self.dt)
         self.chain = nominal.dynamics.chain
         self.hyd = nominal.hydraulics

@@ -23,6 +23,13 @@ def gain(name: str, value, shape: tuple, allow_negative: bool = False):
     return arr if shape else float(arr)
 
 
+def choice(name: str, value, allowed: tuple):
+    """``value`` if it is one of ``allowed``, or a ValueError naming the option and what it may be."""
+    if value not in allowed:
+        raise ValueError(f"controller option {name} must be one of {allowed}; got {value!r}")
+    return value
+
+
 def triplet(name, value, positive=True):
     """One number or 3 (swing, boom, stick) as a float array of 3, > 0 (or >= 0), or a ValueError naming it."""
     arr = np.asarray(value, float)

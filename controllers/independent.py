@@ -76,7 +76,7 @@ from hydroarc_mj.controller import Controller, Gain, Kernel, Measurement, Nomina
 from hydroarc_mj.dynamics import mass_gravity_terms
 from hydroarc_mj.params import JOINT_NAMES
 
-from .common import compressibility_flow, copy_into, integrate_projected, triplet, valve_command
+from .common import choice, compressibility_flow, copy_into, integrate_projected, triplet, valve_command
 from .gain_sets import CommittedGains
 
 THETA_NAMES = ("J_swing", "J_boom", "J_stick", "d_swing", "d_boom", "d_stick")
@@ -306,8 +306,7 @@ class IndependentARC(CommittedGains, Controller):
                  ks2=DEFAULT_KS2, k3=DEFAULT_K3, ks3=DEFAULT_KS3, gamma=DEFAULT_GAMMA, adapt: bool = True,
                  model_compensation: bool = True, j_regressor: str = "delayed", j_settle=DEFAULT_J_SETTLE):
         super().__init__(nominal, dt)
-        if j_regressor not in J_REGRESSORS:
-            raise ValueError(f"controller option j_regressor must be one of {J_REGRESSORS}; got {j_regressor!r}")
+        choice("j_regressor", j_regressor, J_REGRESSORS)
         if isinstance(j_settle, bool) or not (isinstance(j_settle, (int, float)) and j_settle > 0):
             raise ValueError(f"controller option j_settle must be > 0 [s] (inf: constant J rates); got {j_settle!r}")
         if not (np.isfinite(k1) and k1 > 0):

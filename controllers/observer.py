@@ -49,7 +49,7 @@ from hydroarc_mj.controller import Gain, Kernel, Measurement
 from hydroarc_mj.dynamics import rigid_body_terms_dm, solve3
 
 from .arc_core import Step1ARC, step1_regressor_terms, virtual_control_rate_mass
-from .common import compressibility_flow, copy_into, gain, integrate_projected, project_rate, valve_command
+from .common import choice, compressibility_flow, copy_into, gain, integrate_projected, project_rate, valve_command
 from .gain_sets import CommittedGains
 from .payload_estimator import (
     DEFAULT_LAMBDA,
@@ -202,8 +202,7 @@ class ObserverARC(CommittedGains, Step1ARC):
         at ydot_r) or "measured" (P_Ld at the measured qd, the observer kept for yddot_r only).
         """
         super().__init__(nominal, dt, k1, K2, K3, Ks2, ks3, theta0, THETA_MIN, THETA_MAX)
-        if velocity not in VELOCITIES:
-            raise ValueError(f"controller option velocity must be one of {VELOCITIES}; got {velocity!r}")
+        choice("velocity", velocity, VELOCITIES)
         ls, est, rate, gate = ls_options(self.dt, THETA_MIN, THETA_MAX, nominal.params.coulomb_velocity,
                                          payload_estimator, ls_lambda, ls_forgetting, ls_rate, ls_gate)
         on = 1.0 if adapt else 0.0

@@ -60,7 +60,7 @@ from numba import njit
 
 from hydroarc_mj.dynamics import solve3
 
-from .common import gain
+from .common import choice, gain
 
 N_THETA = 10
 THETA_NAMES = ("m_L", "T_swing", "T_boom", "T_stick", "Fc_swing", "Fc_boom", "Fc_stick", "b_swing", "b_boom",
@@ -126,9 +126,7 @@ def estimator_gains(dt, lo, hi, v_c, lam=DEFAULT_LAMBDA, prior=DEFAULT_PRIOR, fo
 def ls_options(dt, lo, hi, v_c, payload_estimator, ls_lambda, ls_forgetting, ls_rate, ls_gate):
     """The controllers' least-squares options checked: (use_ls, EstimatorGains, rate, gate), or a ValueError
     naming the option."""
-    if payload_estimator not in PAYLOAD_ESTIMATORS:
-        raise ValueError(f"controller option payload_estimator must be one of {PAYLOAD_ESTIMATORS}; "
-                         f"got {payload_estimator!r}")
+    choice("payload_estimator", payload_estimator, PAYLOAD_ESTIMATORS)
     lam, forget, rate, gate = (gain(n, v, ()) for n, v in (("ls_lambda", ls_lambda), ("ls_forgetting", ls_forgetting),
                                                            ("ls_rate", ls_rate), ("ls_gate", ls_gate)))
     if not 0.0 < lam * dt < 1.0:

@@ -131,6 +131,14 @@ def _study(args) -> int:
 
 
 # ------------------------------------------------------------------------------------------- run
+def _out_is_a_file(command: str, out: Path) -> bool:
+    """Whether --out names an existing file (said on stderr): the commands that write a folder refuse it."""
+    if out.exists() and not out.is_dir():
+        print(f"hydroarc {command}: --out {out} exists and is not a folder", file=sys.stderr)
+        return True
+    return False
+
+
 def _add_run(sub) -> None:
     p = sub.add_parser("run", help="one closed-loop run of a scenario file, saved as <name>.npz/.json",
                        description="One closed-loop run described by a scenario file (TOML: [plant], [motion], "
@@ -182,8 +190,7 @@ def _run(args) -> int:
             exc = ScenarioError((), f"no such file (or name a paper case: {', '.join(CASES)})", path)
         print(f"hydroarc run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if args.out.exists() and not args.out.is_dir():
-        print(f"hydroarc run: --out {args.out} exists and is not a folder", file=sys.stderr)
+    if _out_is_a_file("run", args.out):
         return EXIT_BAD_INPUT
     stem = scenario.name if args.controller is None else f"{scenario.name}-{scenario.controller.name}"
     result = run_scenario(scenario)
@@ -452,8 +459,7 @@ def _tune(args) -> int:
     except TuningError as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if args.out.exists() and not args.out.is_dir():
-        print(f"hydroarc tune: --out {args.out} exists and is not a folder", file=sys.stderr)
+    if _out_is_a_file("tune", args.out):
         return EXIT_BAD_INPUT
     command = "hydroarc " + " ".join(a for a in args.argv if not a.startswith("--update") and a != str(args.update))
     try:
@@ -497,8 +503,7 @@ def _compare(args) -> int:
     from .compare import run_compare
     from .sweep import SweepFailed, _cluster
 
-    if args.out.exists() and not args.out.is_dir():
-        print(f"hydroarc compare: --out {args.out} exists and is not a folder", file=sys.stderr)
+    if _out_is_a_file("compare", args.out):
         return EXIT_BAD_INPUT
     try:
         with _cluster(args.serial, args.scheduler, args.workers) as (client, _):

@@ -67,16 +67,22 @@ def long_runs():
         return dict(pool.map(_run, RUNS))
 
 
+# with 30 kg: the observer-based and the independent ARC improve or hold, the overparametrizing ARC holds
+PAYLOAD_GROWTH = {"observer": 1.0, "overparam": GROWTH, "independent": 1.0}
+
+
 @pytest.mark.slow
-def test_observer_error_does_not_grow_under_noise(long_runs):
-    cyc, _ = long_runs["observer", "noise"]
+@pytest.mark.parametrize("controller", list(PAYLOAD_GROWTH))
+def test_error_does_not_grow_under_noise(long_runs, controller):
+    cyc, _ = long_runs[controller, "noise"]
     assert np.all(cyc[-1] <= GROWTH * cyc[0]), cyc[[0, -1]]
 
 
 @pytest.mark.slow
-def test_observer_error_with_payload_improves_or_holds(long_runs):
-    cyc, _ = long_runs["observer", "noise_load"]
-    assert np.all(cyc[-1] <= cyc[0]), cyc[[0, -1]]
+@pytest.mark.parametrize("controller", list(PAYLOAD_GROWTH))
+def test_error_with_payload_improves_or_holds(long_runs, controller):
+    cyc, _ = long_runs[controller, "noise_load"]
+    assert np.all(cyc[-1] <= PAYLOAD_GROWTH[controller] * cyc[0]), cyc[[0, -1]]
 
 
 @pytest.mark.slow
@@ -85,30 +91,6 @@ def test_the_tracking_error_law_for_the_payload_drifts(long_runs):
     cyc, peak = long_runs["observer_gradient", "noise"]
     assert np.any(cyc[-1] > GROWTH * cyc[0]), cyc[[0, -1]]
     assert peak["m_L"] > 10.0   # the law's payload estimate wanders with no payload on the arm
-
-
-@pytest.mark.slow
-def test_overparam_error_does_not_grow_under_noise(long_runs):
-    cyc, _ = long_runs["overparam", "noise"]
-    assert np.all(cyc[-1] <= GROWTH * cyc[0]), cyc[[0, -1]]
-
-
-@pytest.mark.slow
-def test_overparam_error_with_payload_holds(long_runs):
-    cyc, _ = long_runs["overparam", "noise_load"]
-    assert np.all(cyc[-1] <= GROWTH * cyc[0]), cyc[[0, -1]]
-
-
-@pytest.mark.slow
-def test_independent_error_does_not_grow_under_noise(long_runs):
-    cyc, _ = long_runs["independent", "noise"]
-    assert np.all(cyc[-1] <= GROWTH * cyc[0]), cyc[[0, -1]]
-
-
-@pytest.mark.slow
-def test_independent_error_with_payload_improves_or_holds(long_runs):
-    cyc, _ = long_runs["independent", "noise_load"]
-    assert np.all(cyc[-1] <= cyc[0]), cyc[[0, -1]]
 
 
 @pytest.mark.slow
