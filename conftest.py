@@ -3,4 +3,4 @@
 import importlib.util
 
 # the EXUDYN peer of the benchmark needs exudyn, an optional extra (pip install -e ".[bench]")
-collect_ignore = [] if importlib.util.find_spec("exudyn") else ["hydroarc_mj/exudyn_peer.py"]
+collect_ignore = [] if importlib.util.find_spec("exudyn") else ["hydroarc_mj/verify/exudyn_peer.py"]

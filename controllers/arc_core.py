@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Controller
-from hydroarc_mj.dynamics import rigid_body_terms_dm
+from hydroarc_mj.arm.dynamics import rigid_body_terms_dm
+from hydroarc_mj.control.controller import Controller
 
 from .common import gain
 
@@ -86,7 +86,7 @@ def virtual_control_qd_jacobian(Mc, ML, dMc, dML, Gc, GL, dx, q, qd, th, r0, r1,
     """W = dP_Ld/dqd (3, 3) at (q, qd, th, reference), by the complex step along each qd_j.
 
     The same numbers as :func:`virtual_control_rate` along (0, e_j, 0, 0, 0, 0), from the float
-    rigid-body terms at (q, qd) (:func:`~hydroarc_mj.dynamics.rigid_body_terms_dm`): along qd only
+    rigid-body terms at (q, qd) (:func:`~hydroarc_mj.arm.dynamics.rigid_body_terms_dm`): along qd only
     C(q, qd) and the errors carry an imaginary part, and a complex pass through the kinematics at
     q + 0i computes, in its real parts, exactly the float terms (its imaginary parts stay zero), so
     only C and the last step are taken in complex arithmetic.
@@ -112,7 +112,7 @@ def virtual_control_qd_jacobian(Mc, ML, dMc, dML, Gc, GL, dx, q, qd, th, r0, r1,
 
 @njit(cache=True, inline='always')
 def christoffel_along(dM, qd):
-    """:func:`~hydroarc_mj.dynamics.christoffel_matrix` with the dtype of qd (a float dM along a
+    """:func:`~hydroarc_mj.arm.dynamics.christoffel_matrix` with the dtype of qd (a float dM along a
     complex qd: the same operations as with dM + 0i)."""
     n = qd.shape[0]
     C = np.zeros((n, n), dtype=qd.dtype)

@@ -43,9 +43,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Controller, Gain, Kernel, Measurement, NominalModel
-from hydroarc_mj.dynamics import rigid_body_terms, solve3
-from hydroarc_mj.loop import no_theta
+from hydroarc_mj.arm.dynamics import rigid_body_terms, solve3
+from hydroarc_mj.control.controller import Controller, Gain, Kernel, Measurement, NominalModel, no_theta
 
 from .arc_core import step1_errors, virtual_control_rate
 from .common import choice, compressibility_flow, gain, valve_command

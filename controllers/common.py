@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.hydraulics import signed_root
+from hydroarc_mj.arm.hydraulics import signed_root
 
 
 def gain(name: str, value, shape: tuple, allow_negative: bool = False):
@@ -78,7 +78,7 @@ def valve_command(QLd, P1, P2, x, hyd, u_max):
     """Back the valve command out of the desired load flow Q_Ld (eq. 23), saturated at +-u_max.
 
     Q_L = [A1 V1^-1 kq1 g3 + A2 V2^-1 kq2 g4] u with g3, g4 chosen by sign(Q_Ld) (eqs. 6, 20); ``hyd``
-    holds the nominal hydraulic numbers (:class:`~hydroarc_mj.controller.NominalHydraulics`).
+    holds the nominal hydraulic numbers (:class:`~hydroarc_mj.control.controller.NominalHydraulics`).
     The pressure-drop roots use the plant's smoothed root and a floor at sqrt(dP_laminar), so the
     inversion stays finite when a chamber reaches Ps or Pr (there the valve cannot help anyway).
     """

@@ -72,9 +72,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Controller, Gain, Kernel, Measurement, NominalModel
-from hydroarc_mj.dynamics import mass_gravity_terms
-from hydroarc_mj.params import JOINT_NAMES
+from hydroarc_mj.arm.dynamics import mass_gravity_terms
+from hydroarc_mj.arm.params import JOINT_NAMES
+from hydroarc_mj.control.controller import Controller, Gain, Kernel, Measurement, NominalModel
 
 from .common import choice, compressibility_flow, copy_into, integrate_projected, triplet, valve_command
 from .gain_sets import CommittedGains

@@ -45,8 +45,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Gain, Kernel, Measurement
-from hydroarc_mj.dynamics import rigid_body_terms_dm, solve3
+from hydroarc_mj.arm.dynamics import rigid_body_terms_dm, solve3
+from hydroarc_mj.control.controller import Gain, Kernel, Measurement
 
 from .arc_core import Step1ARC, step1_regressor_terms, virtual_control_rate_mass
 from .common import choice, compressibility_flow, copy_into, gain, integrate_projected, project_rate, valve_command

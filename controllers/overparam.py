@@ -30,8 +30,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Gain, Kernel, Measurement
-from hydroarc_mj.dynamics import det_adj_terms, mass_matrix_terms, rigid_body_terms_dm
+from hydroarc_mj.arm.dynamics import det_adj_terms, mass_matrix_terms, rigid_body_terms_dm
+from hydroarc_mj.control.controller import Gain, Kernel, Measurement
 
 from .arc_core import CS_STEP, Step1ARC, step1_regressor_terms, virtual_control_qd_jacobian, virtual_control_rate_mass
 from .common import compressibility_flow, copy_into, gain, integrate_projected, project_rate, valve_command
@@ -229,7 +229,7 @@ def overparam_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     Mc, ML, Cc, CL, Gc, GL, x, dx, dMc, dML = rigid_body_terms_dm(chain, q, qd)
     phi2, z2 = step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1)
     # the products by numpy's BLAS, as numpy evaluates them (the overparametrizing law amplifies
-    # round-off, see tests/test_regression.py)
+    # round-off, see tests/verify/test_regression.py)
     theta_rate = g.Gamma_theta * (phi2.T @ z2)
     estimator_update(g.est, state.est, Mc, ML, Cc, CL, Gc, GL, dx, qd, P_L)
     if g.use_ls > 0.0:

@@ -58,7 +58,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.dynamics import solve3
+from hydroarc_mj.arm.dynamics import solve3
 
 from .common import choice, gain
 

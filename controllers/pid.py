@@ -21,7 +21,7 @@ The set point also carries a per-joint inertia feed-forward M_ii,nom(q) qdd_d / 
 the payload-free nominal M, no coupling): without it the pressure feedback resists every
 acceleration and the no-load swing error triples.
 
-Tuning (measured on the no_load and load cases, see tests/test_pid.py): the gains must hold with
+Tuning (measured on the no_load and load cases, see tests/controllers/test_pid.py): the gains must hold with
 the unknown 30 kg payload, which lowers the oil-column frequencies (beta_e C_v x'^2 / M_ii) to about
 35, 48, 50 rad/s, so kP is set near those (35, 50, 50 1/s: damping ratio ~0.5 loaded). kp was then
 raised until the loaded arm started to ring: kp = (20, 30, 30) with ki = kp^2/4 limit-cycles at the
@@ -40,9 +40,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.controller import Controller, Gain, Kernel, Measurement, NominalModel
-from hydroarc_mj.dynamics import gravity_terms, mass_gravity_terms
-from hydroarc_mj.loop import no_theta
+from hydroarc_mj.arm.dynamics import gravity_terms, mass_gravity_terms
+from hydroarc_mj.control.controller import Controller, Gain, Kernel, Measurement, NominalModel, no_theta
 
 from .common import triplet, valve_command
 from .gain_sets import CommittedGains

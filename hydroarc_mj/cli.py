@@ -25,9 +25,9 @@ import os
 import sys
 from pathlib import Path
 
-from . import registry
-from .cases import CASES
-from .controller import GAIN_SETS
+from hydroarc_mj.control import registry
+from hydroarc_mj.control.registry import GAIN_SETS
+from hydroarc_mj.run.cases import CASES
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_NO_GL = 0, 1, 2, 3
 
@@ -98,22 +98,29 @@ def _add_study(sub) -> None:
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     p.add_argument("--gains", nargs="+", action="extend", choices=list(GAIN_SETS),
                    help="gain sets (default: tuned paper; the first is the headline of figures and file names)")
+    p.add_argument("--docs", type=Path, nargs="?", const=Path("."), default=None, metavar="ROOT",
+                   help="also write the study table into README.md and docs/*.md under ROOT (default: here), "
+                        "between their study-table markers; the whole study only")
     p.set_defaults(func=_study)
 
 
 def _study(args) -> int:
-    from .study import OutputRefused, run_study
+    from hydroarc_mj.experiments.study import OutputRefused, run_study
 
     try:
         report = run_study(args.out, args.case, args.controller, args.duration, args.seed, args.jobs,
-                           args.overwrite, not args.no_record, gain_sets=args.gains)
-    except OutputRefused as exc:
+                           args.overwrite, not args.no_record, gain_sets=args.gains, docs=args.docs)
+    except (OutputRefused, ValueError) as exc:
         print(f"hydroarc study: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     for r in report.failures:
-        print(f"hydroarc study: {r['case']}-{r['controller']}: {r['error']}", file=sys.stderr)
-        if r.get("traceback"):
-            print(r["traceback"], file=sys.stderr)
+        failure = r["result"].failure
+        if r["result"].error:
+            print(f"hydroarc study: {r['case']}-{r['controller']}: {failure.text}", file=sys.stderr)
+            if failure.detail:
+                print(failure.detail, file=sys.stderr)
+        if r["recording_error"]:
+            print(f"hydroarc study: {r['case']}-{r['controller']}: {r['recording_error']}", file=sys.stderr)
     for case, by_ctrl in report.metrics.items():
         for ctrl, m in by_ctrl.items():
             if m.get("diverged") and not m.get("failed"):
@@ -127,6 +134,8 @@ def _study(args) -> int:
     print(f"{info['runs']} runs in {info['wall_time_s']:.1f} s "
           f"(runs {info['runs_wall_time_s']:.1f} s, {info['jobs']} processes); {n_rrd} recordings, {total_mb:.1f} MB; "
           f"summary in {report.out / 'summary.md'}")
+    for path in info.get("docs_written", []):
+        print(f"study table written into {path}")
     return EXIT_RUN_FAILED if report.raised else EXIT_OK
 
 
@@ -147,7 +156,7 @@ def _add_run(sub) -> None:
                                    "(arrays) and <name>.json (metrics), with --record the Rerun recording "
                                    "<name>.rrd; <name> is the scenario's name, with -<controller> appended when "
                                    "--controller names it. The same run from Python: "
-                                   "hydroarc_mj.scenario.run_scenario(load_scenario(FILE)).")
+                                   "hydroarc_mj.run.build.run_scenario(load_scenario(FILE)).")
     p.add_argument("scenario", help="a scenario file (.toml), or the name of a paper case: "
                                     f"{', '.join(CASES)} (scenarios/paper/<name>.toml)")
     p.add_argument("--out", required=True, type=Path, help="output folder")
@@ -166,7 +175,7 @@ def _add_run(sub) -> None:
 
 def scenario_path(text: str) -> Path:
     """A scenario argument: a file, or the name of a paper case."""
-    from .cases import paper_case_file
+    from hydroarc_mj.run.cases import paper_case_file
 
     path = Path(text)
     if path.exists() or path.suffix == ".toml" or text not in CASES:
@@ -175,7 +184,8 @@ def scenario_path(text: str) -> Path:
 
 
 def _run(args) -> int:
-    from .scenario import ScenarioError, load_scenario, run_scenario
+    from hydroarc_mj.run.build import run_scenario
+    from hydroarc_mj.run.scenario import ScenarioError, load_scenario
 
     path = scenario_path(args.scenario)
     overrides = {k: v for k, v in (("controller.name", args.controller), ("duration", args.duration),
@@ -196,7 +206,7 @@ def _run(args) -> int:
     result = run_scenario(scenario)
     written = list(result.save(args.out, stem))
     if args.record:
-        from .recording import record_run
+        from hydroarc_mj.replay.recording import record_run
 
         written.append(record_run(result, args.out / f"{stem}.rrd"))
     print(json.dumps(result.metrics(), indent=2))
@@ -270,8 +280,8 @@ def _add_sweep(sub) -> None:
 
 
 def _sweep(args) -> int:
-    from .scenario import ScenarioError
-    from .sweep import SweepFailed, SweepRefused, load_sweep, run_sweep
+    from hydroarc_mj.experiments.sweep import SweepFailed, SweepRefused, load_sweep, run_sweep
+    from hydroarc_mj.run.scenario import ScenarioError
 
     if args.workers is not None and (args.scheduler or args.serial):
         print("hydroarc sweep: --workers sets the embedded cluster's size; it does not go with --scheduler or "
@@ -301,7 +311,7 @@ def _sweep(args) -> int:
 
 # ------------------------------------------------------------------------------------------- checks
 def _add_checks(sub) -> None:
-    from .model import DEFAULT_TIMESTEP
+    from hydroarc_mj.arm.model import DEFAULT_TIMESTEP
 
     p = sub.add_parser("crosscheck", help="the MuJoCo plant against the scipy reference ODE, shrinking steps",
                        description="Open loop under the cross-check valve commands, 20 kg payload, 2 s, friction "
@@ -322,14 +332,14 @@ def _add_checks(sub) -> None:
 
 
 def _crosscheck(args) -> int:
-    from .checks import crosscheck_table
+    from hydroarc_mj.verify.checks import crosscheck_table
 
     print(crosscheck_table(args.steps))
     return EXIT_OK
 
 
 def _convergence(args) -> int:
-    from .checks import convergence_table
+    from hydroarc_mj.verify.checks import convergence_table
 
     print(convergence_table(args.cases, args.controllers, args.steps, args.jobs))
     return EXIT_OK
@@ -344,7 +354,7 @@ def _add_bench(sub) -> None:
 
 
 def _bench(args) -> int:
-    from .bench import main as bench_main
+    from hydroarc_mj.verify.bench import main as bench_main
 
     return bench_main(args.bench_args)
 
@@ -365,7 +375,7 @@ def _add_pictures(sub) -> None:
     p.set_defaults(func=_render)
     p = sub.add_parser("screenshot", help="a recording in Rerun's web viewer, in headless Chromium",
                        description="Serves RRD with rerun on loopback, opens it in headless Chromium and saves "
-                                   "a screenshot of the page (hydroarc_mj.screenshot).")
+                                   "a screenshot of the page (hydroarc_mj.replay.screenshot).")
     p.add_argument("rrd", type=Path, help="the recording (.rrd)")
     p.add_argument("--out", type=Path, required=True, help="the PNG to write")
     p.add_argument("--size", type=pixels, default=(1600, 900), help="WIDTHxHEIGHT of the page [px]")
@@ -392,7 +402,7 @@ def _render(args) -> int:
         return subprocess.run([sys.executable, "-m", "hydroarc_mj.cli", *args.argv], env=env).returncode
     import numpy as np
 
-    from .look import NoGLContext, render_views, side_by_side
+    from hydroarc_mj.replay.look import NoGLContext, render_views, side_by_side
 
     try:
         images = render_views(*args.size, payload=args.payload)
@@ -411,7 +421,7 @@ def _render(args) -> int:
 def _screenshot(args) -> int:
     import shutil
 
-    from .screenshot import screenshot
+    from hydroarc_mj.replay.screenshot import screenshot
 
     if not args.rrd.is_file():
         raise ValueError(f"no recording at {args.rrd}")
@@ -435,7 +445,7 @@ def _add_cluster_options(p) -> None:
 def _add_tune(sub) -> None:
     p = sub.add_parser("tune", help="tune a controller's gains (Optuna, the one protocol of every controller)",
                        description="Tune a controller's gains with Optuna's seeded TPE sampler under the budget, "
-                                   "objective and constraints shared by every controller (hydroarc_mj.tuning): "
+                                   "objective and constraints shared by every controller (hydroarc_mj.experiments.tuning): "
                                    "each trial runs the paper's three cases on the nominal and on a perturbed arm "
                                    "in parallel on Dask. Writes DIR/history.csv, DIR/history.png and "
                                    "DIR/<controller>.toml (the record to commit).")
@@ -451,8 +461,8 @@ def _add_tune(sub) -> None:
 
 
 def _tune(args) -> int:
-    from .sweep import SweepFailed, _cluster
-    from .tuning import TuningError, merge_record, search_space, tune
+    from hydroarc_mj.experiments.executor import Executor, ExecutorError
+    from hydroarc_mj.experiments.tuning import TuningError, merge_record, search_space, tune
 
     try:
         search_space(args.controller)
@@ -463,9 +473,9 @@ def _tune(args) -> int:
         return EXIT_BAD_INPUT
     command = "hydroarc " + " ".join(a for a in args.argv if not a.startswith("--update") and a != str(args.update))
     try:
-        with _cluster(args.serial, args.scheduler, args.workers) as (client, _):
-            report = tune(args.controller, args.trials, args.out, args.seed, client, command=command)
-    except SweepFailed as exc:
+        with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
+            report = tune(args.controller, args.trials, args.out, args.seed, executor, command=command)
+    except ExecutorError as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
     if report.best is None:
@@ -488,7 +498,7 @@ def _add_compare(sub) -> None:
                                        "scenarios",
                        description="Run every built-in controller (or --controller ...) with its tuned and paper "
                                    "gains on the paper's three cases and on scenarios/heldout/*.toml, on Dask; "
-                                   "writes DIR/compare.md, .csv, .json (hydroarc_mj.compare).")
+                                   "writes DIR/compare.md, .csv, .json (hydroarc_mj.experiments.compare).")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--controller", nargs="+", action="extend", choices=registry.names(),
                    help="controllers (default: the built-in ones)")
@@ -500,15 +510,15 @@ def _add_compare(sub) -> None:
 
 
 def _compare(args) -> int:
-    from .compare import run_compare
-    from .sweep import SweepFailed, _cluster
+    from hydroarc_mj.experiments.compare import run_compare
+    from hydroarc_mj.experiments.executor import Executor, ExecutorError
 
     if _out_is_a_file("compare", args.out):
         return EXIT_BAD_INPUT
     try:
-        with _cluster(args.serial, args.scheduler, args.workers) as (client, _):
-            report = run_compare(args.out, args.controller, args.gains, client, args.scenario, args.duration)
-    except SweepFailed as exc:
+        with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
+            report = run_compare(args.out, args.controller, args.gains, executor, args.scenario, args.duration)
+    except ExecutorError as exc:
         print(f"hydroarc compare: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
     failed = [r for r in report.rows if r["metrics"].get("failed")]

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Speed of the plant and the closed loops, all measured in one run (hydroarc_mj.bench).
+"""Speed of the plant and the closed loops, all measured in one run (hydroarc_mj.verify.bench).
 
     python scripts/bench.py --quick
 

@@ -1,10 +1,10 @@
 #!/usr/bin/env python
-"""Save the regression reference runs to tests/data/reference_runs.npz (hydroarc_mj.reference_runs).
+"""Save the regression reference runs to tests/verify/data/reference_runs.npz (hydroarc_mj.verify.regression).
 
 Regenerate only on purpose, when a change to the plant or a controller is meant to change the
-numbers; tests/test_regression.py compares fresh runs with this file.
+numbers; tests/verify/test_regression.py compares fresh runs with this file.
 
-    python scripts/make_reference_run.py [--out tests/data/reference_runs.npz]
+    python scripts/make_reference_run.py [--out tests/verify/data/reference_runs.npz]
     python scripts/make_reference_run.py --only closed/observer   # remake one run, keep the rest bit for bit
 """
 
@@ -12,10 +12,11 @@ import argparse
 import subprocess
 from pathlib import Path
 
-from hydroarc_mj import reference_runs, registry
+from hydroarc_mj.control import registry
+from hydroarc_mj.verify import regression as reference_runs
 
 ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_OUT = ROOT / "tests" / "data" / "reference_runs.npz"
+DEFAULT_OUT = ROOT / "tests" / "verify" / "data" / "reference_runs.npz"
 
 
 def git_revision() -> str:

@@ -11,8 +11,9 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from hydroarc_mj import ArmParams, HydraulicArm, default_params, registry  # noqa: E402
-from hydroarc_mj.cases import CASES  # noqa: E402
+from hydroarc_mj import ArmParams, HydraulicArm, default_params  # noqa: E402
+from hydroarc_mj.control import registry  # noqa: E402
+from hydroarc_mj.run.cases import CASES  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -45,7 +46,7 @@ STUDY_CONTROLLERS = tuple(registry.builtin_names())
 
 
 def _study_run(job):
-    from hydroarc_mj.simulation import run_case
+    from hydroarc_mj.run.build import run_case
 
     case, controller, *gains = job
     return run_case(case, controller, gains=gains[0] if gains else "paper")
@@ -58,7 +59,7 @@ def study_runs():
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from hydroarc_mj.simulation import warm_up
+    from hydroarc_mj.run.warmup import warm_up
 
     warm_up(STUDY_CONTROLLERS)  # compile once here; the forked workers inherit the compiled kernels
     jobs = [(c, k) for c in STUDY_CASES for k in STUDY_CONTROLLERS]
@@ -72,7 +73,7 @@ def tuned_study_runs():
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from hydroarc_mj.simulation import warm_up
+    from hydroarc_mj.run.warmup import warm_up
 
     warm_up(STUDY_CONTROLLERS)
     jobs = [(c, k, "tuned") for c in STUDY_CASES for k in STUDY_CONTROLLERS]

@@ -4,7 +4,7 @@
 print the same numbers). A retuning (controllers/tuned_gains.toml) re-measures the tuned tables.
 One table for all test modules, so that a re-measurement changes it in one place."""
 
-from hydroarc_mj.simulation import ERROR_KEY
+from hydroarc_mj.run.result import ERROR_KEY
 
 MARGIN = 1.4
 LATE, RMS = ERROR_KEY, "rms_e"

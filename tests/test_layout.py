@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import os
 import subprocess
+import sys
 import sysconfig
 import textwrap
 import venv
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from hydroarc_mj import registry
+from hydroarc_mj.control import registry
 
 ROOT = Path(__file__).resolve().parent.parent
 LIBRARY = ROOT / "hydroarc_mj"
@@ -29,10 +30,76 @@ def imported_modules(path: Path) -> set[str]:
     return names
 
 
-@pytest.mark.parametrize("path", sorted(LIBRARY.glob("*.py")), ids=lambda p: p.name)
+LIBRARY_FILES = sorted(LIBRARY.rglob("*.py"))
+CONTROLLER_FILES = sorted((ROOT / "controllers").glob("*.py"))
+LAYERS = ("arm", "control", "run", "reports", "replay", "experiments", "verify")   # bottom to top, then cli
+
+
+@pytest.mark.parametrize("path", LIBRARY_FILES, ids=lambda p: str(p.relative_to(LIBRARY)))
 def test_library_imports_neither_controllers_nor_scripts(path):
-    bad = imported_modules(path) & {"controllers", "scripts"}
+    bad = imported_modules(path) & {"controllers", "hydroarc_controllers", "scripts"}
     assert not bad, f"{path.name} imports {bad}: dependencies run one way (controllers -> hydroarc_mj)"
+
+
+def imported_names(path: Path):
+    """(module, name) of every ``from module import name`` in a file, at any depth."""
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            for a in node.names:
+                yield ("." * node.level) + node.module, a.name
+
+
+@pytest.mark.parametrize("path", LIBRARY_FILES + CONTROLLER_FILES + sorted((ROOT / "tests").rglob("*.py")),
+                         ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_underscore_name_is_imported_from_another_module(path):
+    ours = ("hydroarc_mj", "hydroarc_controllers", ".")
+    bad = [(m, n) for m, n in imported_names(path) if m.startswith(ours) and n.startswith("_")]
+    assert not bad, f"{path.relative_to(ROOT)} imports private names {bad}"
+
+
+@pytest.mark.parametrize("path", LIBRARY_FILES, ids=lambda p: str(p.relative_to(LIBRARY)))
+def test_each_layer_imports_only_the_layers_below_it(path):
+    """What import-linter's layers contract checks (pyproject.toml), seen file by file."""
+    rel = path.relative_to(LIBRARY).parts
+    if len(rel) < 2:
+        return   # the package root: cli on top, the public names and the two documented aliases
+    own = LAYERS.index(rel[0])
+    for module in {m for m, _ in imported_names(path)} | {n for n in imported_modules_full(path)}:
+        parts = module.split(".")
+        if parts[0] == "hydroarc_mj" and len(parts) > 1 and parts[1] in LAYERS + ("cli",):
+            layer = parts[1]
+            assert layer != "cli" and LAYERS.index(layer) <= own, f"{'/'.join(rel)} imports {module}: upward"
+
+
+def imported_modules_full(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+    return names
+
+
+def test_importing_the_package_loads_neither_mujoco_nor_numba_nor_a_scenario():
+    code = ("import sys, hydroarc_mj, hydroarc_mj.cli; from hydroarc_mj.run import cases; "
+            "print(sorted(m for m in ('mujoco', 'numba', 'pydantic') if m in sys.modules), "
+            "cases.get_case.cache_info().currsize)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.split() == ["[]", "0"], proc.stdout + proc.stderr
+
+
+def test_the_documented_import_paths_are_the_same_objects():
+    import hydroarc_mj
+    from hydroarc_mj import controller, simulation
+    from hydroarc_mj.control import controller as contract
+    from hydroarc_mj.run import build
+
+    assert simulation.run_case is build.run_case is hydroarc_mj.run_case
+    assert controller.Controller is contract.Controller and controller.Kernel is contract.Kernel
+    from hydroarc_mj.arm.plant import HydraulicArm
+
+    assert hydroarc_mj.HydraulicArm is HydraulicArm
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        hydroarc_mj.nope  # noqa: B018
 
 
 def test_the_import_check_sees_imports_inside_functions(tmp_path):
@@ -44,7 +111,7 @@ def test_the_import_check_sees_imports_inside_functions(tmp_path):
 def test_builtins_are_entry_points_of_hydroarc():
     assert registry.builtin_names() == ["backstepping", "independent", "observer", "overparam", "pid"]
     for name in registry.builtin_names():
-        assert registry.factory(name).__module__ == f"controllers.{name}"
+        assert registry.factory(name).__module__ == f"hydroarc_controllers.{name}"
         assert registry.label(name) != name   # each declares a display label
 
 
@@ -73,7 +140,7 @@ PLUGIN_MODULE = '''
 """A third-party controller: a proportional valve on the joint-angle error, nothing else."""
 import numpy as np
 
-from hydroarc_mj.controller import Controller
+from hydroarc_mj.control.controller import Controller
 
 
 class ToyP(Controller):
@@ -140,7 +207,7 @@ def test_third_party_plugin_runs_by_name_through_the_cli(plugin_venv, tmp_path):
 
 
 def test_plugin_lists_and_refuses_an_unknown_option(plugin_venv, tmp_path):
-    code = ("from hydroarc_mj import registry; from hydroarc_mj.simulation import run_case; "
+    code = ("from hydroarc_mj.control import registry; from hydroarc_mj.run.build import run_case; "
             "print(registry.names()); print(registry.label('toy_p')); "
             "r = run_case('no_load', 'toy_p', duration=0.05, controller_options={'kp': 10.0}); print(r.controller)\n"
             "try:\n    run_case('no_load', 'toy_p', duration=0.05, controller_options={'gain': 1.0})\n"

@@ -1,0 +1,196 @@
+"""The controller contract: what a controller is given, what it reads each sample, what it returns.
+
+A controller is built once per run from the arm's nominal model and its sample period, then called at
+that rate with what the sensors read and the reference sample. It never sees the plant's payload,
+friction or noise, and never evaluates the reference motion itself: the closed loop
+(:func:`hydroarc_mj.run.simulate.simulate`) hands it q_d and its first three derivatives in every
+:class:`Measurement`.
+
+A new controller subclasses :class:`Controller` and is found by name through the entry-point group
+``hydroarc.controllers`` (:mod:`hydroarc_mj.control.registry`). A controller written in plain Python is
+called once per sample from the Python loop. One whose law is compiled with numba may also offer it
+as a :class:`Kernel` (:meth:`Controller.kernel`): then a run on the MuJoCo arm is one compiled call
+(:mod:`hydroarc_mj.run.loop`), with no Python per sample, and can run on a thread beside others.
+
+Gains come in named sets (:data:`hydroarc_mj.control.registry.GAIN_SETS`): "paper" is the constructor's defaults (the paper's gains
+for its controllers, hand-set ones for the baselines), "tuned" what ``hydroarc tune`` found under the
+one budget and constraints shared by every controller (:mod:`hydroarc_mj.experiments.tuning`). A controller
+declares the sets it has (:meth:`Controller.gain_sets`) and the ranges the tuner may search
+(:attr:`Controller.search_space`, one :class:`Gain` per option).
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple
+
+import numpy as np
+from numba import njit
+
+from hydroarc_mj.arm.dynamics import ArmDynamics
+from hydroarc_mj.arm.model import ModelIds, build_model
+from hydroarc_mj.arm.params import ArmParams, default_params
+
+
+class Measurement(NamedTuple):
+    """What the controller reads at one sample (SI units; q, qd, P1, P2 possibly noisy).
+
+    ``reference`` is (4, 3): the desired joint angles q_d and their first three time derivatives at
+    the sample time (exact: the reference is a signal, not a sensor).
+    """
+
+    q: np.ndarray          # joint angles [rad]
+    qd: np.ndarray         # joint velocities [rad/s]
+    P1: np.ndarray         # bore-side chamber pressures [Pa]
+    P2: np.ndarray         # rod-side chamber pressures [Pa]
+    reference: np.ndarray  # (4, 3): q_d [rad], qd_d [rad/s], qdd_d [rad/s^2], qddd_d [rad/s^3]
+
+
+class NominalHydraulics(NamedTuple):
+    """The controllers' hydraulic numbers, as arrays and floats that compiled laws take in one argument."""
+
+    A1: np.ndarray
+    A2: np.ndarray
+    Vh1: np.ndarray
+    Vh2: np.ndarray
+    kq1: np.ndarray
+    kq2: np.ndarray
+    beta_e: float
+    Ps: float
+    Pr: float
+    dP_laminar: float
+    u_max: float
+
+    @classmethod
+    def from_params(cls, params: ArmParams) -> NominalHydraulics:
+        arrays = {name: np.array(getattr(params, name), float) for name in ("A1", "A2", "Vh1", "Vh2", "kq1", "kq2")}
+        scalars = {name: float(getattr(params, name)) for name in ("beta_e", "Ps", "Pr", "dP_laminar", "u_max")}
+        return cls(**arrays, **scalars)
+
+
+@dataclass(frozen=True)
+class NominalModel:
+    """The controller's model of the arm: analytic dynamics (payload as an argument), nominal hydraulic
+    parameters and the joint ranges, all from the same MJCF and parameter file as the plant."""
+
+    dynamics: ArmDynamics
+    params: ArmParams
+    hydraulics: NominalHydraulics
+    joint_range: np.ndarray  # (3, 2) [rad]
+
+    @classmethod
+    def from_params(cls, params: ArmParams | None = None) -> NominalModel:
+        """The nominal model for a parameter set (default: the parameter file), payload left unknown."""
+        params = default_params() if params is None else params
+        m = build_model(params, payload=0.0)
+        return cls(ArmDynamics(m, params), params, NominalHydraulics.from_params(params),
+                   m.jnt_range[ModelIds(m).joints].copy())
+
+def nominal_model(params: ArmParams | None = None) -> NominalModel:
+    """The controllers' model: same MJCF and parameter file, payload left unknown, and the paper's
+    hydraulics (the optional plant effects of ``params`` are not told to the controllers)."""
+    return NominalModel.from_params((default_params() if params is None else params).without_plant_effects())
+
+
+@njit(cache=True)
+def no_theta(state, out):
+    """The theta writer (:attr:`Kernel.theta`) of a law without estimates."""
+
+
+class Gain(NamedTuple):
+    """The range a tuner searches for one controller option: ``size`` numbers (1: a scalar; 3: swing,
+    boom, stick, each searched on its own) in [low, high], on a log scale when ``log``. ``low`` and
+    ``high`` are one number for every entry or one per entry; an entry with low == high is held there."""
+
+    low: float | tuple
+    high: float | tuple
+    log: bool = True
+    size: int = 1
+
+
+class Kernel(NamedTuple):
+    """A controller's law as compiled code, for the compiled closed loop (:mod:`hydroarc_mj.run.loop`).
+
+    * ``step``: a numba function ``step(*args, state, q, qd, P1, P2, ref) -> u`` (a float64 array of 3
+      [V]) computing one sample of the law and advancing ``state`` in place (q, qd, P1, P2 (3,) and
+      ref (4, 3) as in :class:`Measurement`; the loop reuses these arrays between samples, so copy
+      what the law keeps). It must be the very function :meth:`Controller.update` calls, on the same
+      objects, so that both paths give the same numbers.
+    * ``theta``: a numba function ``theta(state, out)`` that writes :attr:`Controller.theta_hat` into
+      out (k,) (:func:`no_theta` for a law without estimates).
+    * ``args``: the law's constant arguments (a tuple of NamedTuples of arrays and floats).
+    * ``state``: the law's state (a NamedTuple of arrays), the controller's own object, so that its
+      ``theta_hat`` stays current.
+
+    ``step`` and ``theta`` are ``numba.njit`` functions (``cache=True`` makes a fresh process load them
+    instead of compiling); the loop compiled around them is cached too (:func:`hydroarc_mj.run.loop.compiled_loop`).
+    """
+
+    step: Any
+    theta: Any
+    args: tuple
+    state: tuple
+
+
+class Controller(abc.ABC):
+    """Base class. Subclasses set ``name`` (the registry name), ``label`` (for tables and figures) and
+    ``theta_names``, and implement :meth:`reset` and :meth:`update`."""
+
+    name: str = "controller"
+    label: str = ""
+    #: names of the entries of :attr:`theta_hat` (empty for a non-adaptive controller)
+    theta_names: tuple[str, ...] = ()
+    #: the options ``hydroarc tune`` searches, each with its range (empty: not tunable)
+    search_space: ClassVar[dict[str, Gain]] = {}
+
+    @classmethod
+    def gain_sets(cls) -> dict[str, dict]:
+        """The controller's named gain sets: set name -> constructor options. "paper" (the defaults) always."""
+        return {"paper": {}}
+
+    def __init__(self, nominal: NominalModel, dt: float):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"controller period dt must be > 0 s; got {dt}")
+        self.nominal = nominal
+        self.dt = float(dt)
+
+    @abc.abstractmethod
+    def reset(self, t: float, meas: Measurement) -> None:
+        """Initialise internal states (observers, estimates) at the first sample."""
+
+    @abc.abstractmethod
+    def update(self, t: float, meas: Measurement) -> np.ndarray:
+        """Valve command u (3,) [V] to hold until the next sample."""
+
+    def kernel(self) -> Kernel | None:
+        """The law as compiled code for the compiled loop (:class:`Kernel`), or None (the default: the
+        loop calls :meth:`update` from Python). Called after :meth:`reset`, once per run."""
+        return None
+
+    @property
+    def theta_hat(self) -> np.ndarray:
+        """Current parameter estimates (same order as theta_names)."""
+        return np.zeros(0)
+
+    @property
+    def theta_bounds(self) -> np.ndarray:
+        """(k, 2) lower/upper bounds of the estimates (for checks and plots)."""
+        return np.zeros((0, 2))
+
+
+class OpenLoop(Controller):
+    """Plays a valve command u(t) [V] regardless of what it reads: open-loop runs through the same loop."""
+
+    name = "open_loop"
+    label = "open loop"
+
+    def __init__(self, command, dt: float, nominal: NominalModel | None = None):
+        super().__init__(nominal, dt)
+        self.command = command
+
+    def reset(self, t, meas):
+        pass
+
+    def update(self, t, meas):
+        return np.asarray(self.command(t), dtype=float)

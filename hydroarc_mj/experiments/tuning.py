@@ -1,0 +1,347 @@
+"""One tuning protocol for every controller: ``hydroarc tune --controller NAME --trials N --out DIR``.
+
+Each controller's gains are searched with Optuna's TPE sampler (seeded, trials one after another, so
+that a seed and a budget give one result), over the ranges the controller states
+(:attr:`~hydroarc_mj.control.controller.Controller.search_space`, log scale where a range spans decades), with
+the same trial budget, objective and constraints for all. The first trial is the controller's paper
+gains (clipped into the ranges), so the history shows where tuning started.
+
+A trial is :data:`RUNS_PER_TRIAL` closed-loop runs, in parallel on Dask (an embedded LocalCluster or
+a scheduler's address): the training scenarios (the paper's three cases) on the nominal arm and on a
+perturbed arm (beta_e x :data:`PERTURBED_BETA`, every flow gain x :data:`PERTURBED_KQ`; the controller
+is not told).
+
+* Objective: the geometric mean over joints and training cases of max|e| after the settling time
+  (0.5 s), on the nominal arm [rad].
+* Constraints (each a number <= 0 when met; a trial that violates one is infeasible):
+  ``valve_tv``: the largest valve total variation per second in the noise case, per joint, over
+  :data:`TV_LIMIT`, minus 1; ``saturation``: the largest share of samples at the +-u_max limit over
+  every nominal run, minus :data:`SATURATION_LIMIT`; ``robustness``: the largest ratio of perturbed to
+  nominal max|e| after the settling time (per case and joint) over :data:`ROBUST_RATIO`, minus 1;
+  ``diverged``: the number of runs that diverged or failed.
+
+What a tuning writes: ``DIR/history.csv`` (every trial: objective, constraints, gains),
+``DIR/history.png`` (best feasible objective against trial), ``DIR/<name>.toml`` (the record to
+commit: command, budget, seed, objective, constraints, gains; ``--update FILE`` merges it into a gain
+file such as ``controllers/tuned_gains.toml``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from hydroarc_mj.arm.params import default_params
+from hydroarc_mj.control import registry
+from hydroarc_mj.control.controller import Gain
+from hydroarc_mj.experiments.executor import run_safely
+from hydroarc_mj.run.cases import PAPER_CASES, get_case
+from hydroarc_mj.run.result import ERROR_KEY, SATURATION_KEY, TV_KEY, geometric_mean
+
+TRAINING_CASES = PAPER_CASES          # the scenarios tuning sees; scenarios/heldout/ it never does
+NOISE_CASE = "noise"                  # where the valve's total variation is limited
+TV_LIMIT = 1000.0                     # [V/s] per joint, in the noise case
+SATURATION_LIMIT = 0.01               # share of samples at +-u_max, any run
+PERTURBED_BETA = 0.7                  # beta_e 30 % lower than nominal ...
+PERTURBED_KQ = 1.15                   # ... and the flow gains 15 % higher, the controller not told
+ROBUST_RATIO = 3.0                    # perturbed max|e| within this factor of the nominal run's
+RUNS_PER_TRIAL = 2 * len(TRAINING_CASES)
+CONSTRAINTS = ("valve_tv", "saturation", "robustness", "diverged")
+INFEASIBLE_OBJECTIVE = 1.0            # [rad] the objective of a trial whose runs diverged or failed
+
+
+class TuningError(ValueError):
+    """Bad input to a tuning (an unknown controller, one without a search space, a bad budget)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """One set of gains evaluated on the training scenarios."""
+
+    objective: float                      # [rad] geometric mean of max|e| after 0.5 s
+    constraints: dict                     # name -> value (<= 0: met)
+    metrics: dict                         # (case, "nominal" | "perturbed") -> RunResult.metrics()
+
+    @property
+    def feasible(self) -> bool:
+        return all(v <= 0.0 for v in self.constraints.values())
+
+
+# ------------------------------------------------------------------------------------------- search space
+def search_space(name: str) -> dict[str, Gain]:
+    """Controller ``name``'s search space, or a TuningError when it states none."""
+    try:
+        space = dict(getattr(registry.factory(name), "search_space", {}) or {})
+    except ValueError as exc:
+        raise TuningError(str(exc)) from None
+    if not space:
+        raise TuningError(f"controller {name!r} states no search_space: nothing to tune")
+    return space
+
+
+def _entries(space: dict[str, Gain]):
+    """(option, index, Optuna name, low, high) of every entry of a search space (``k1`` for a scalar,
+    ``K2[0]``.. per entry of a vector); an entry with low == high is held there."""
+    for opt, g in space.items():
+        lo = np.broadcast_to(np.asarray(g.low, float), (g.size,)).tolist()
+        hi = np.broadcast_to(np.asarray(g.high, float), (g.size,)).tolist()
+        for i in range(g.size):
+            yield opt, i, opt if g.size == 1 else f"{opt}[{i}]", lo[i], hi[i]
+
+
+def parameter_names(space: dict[str, Gain]) -> list[str]:
+    """Optuna's parameter names: ``k1`` for a scalar, ``K2[0]``.. per searched entry (held ones left out)."""
+    return [key for _, _, key, lo, hi in _entries(space) if lo != hi]
+
+
+def options_from_params(space: dict[str, Gain], params: dict) -> dict:
+    """Controller options from Optuna's parameters (held entries at their value)."""
+    vals: dict = {}
+    for opt, _, key, lo, hi in _entries(space):
+        vals.setdefault(opt, []).append(float(lo if lo == hi else params[key]))
+    return {opt: v[0] if space[opt].size == 1 else v for opt, v in vals.items()}
+
+
+def default_params_of(name: str, space: dict[str, Gain]) -> dict:
+    """The controller's paper gains as Optuna parameters, clipped into the search ranges."""
+    import inspect
+
+    sig = inspect.signature(registry.factory(name))
+    defaults = {opt: np.broadcast_to(np.asarray(sig.parameters[opt].default, float), (g.size,))
+                for opt, g in space.items()}
+    return {key: float(np.clip(defaults[opt][i], lo, hi)) for opt, i, key, lo, hi in _entries(space) if lo != hi}
+
+
+def _suggest(trial, space: dict[str, Gain]) -> dict:
+    for opt, _, key, lo, hi in _entries(space):
+        if lo != hi:
+            trial.suggest_float(key, lo, hi, log=space[opt].log)
+    return options_from_params(space, trial.params)
+
+
+# ------------------------------------------------------------------------------------------- evaluation
+def training_scenarios(name: str, options: dict) -> list[tuple[tuple[str, str], object]]:
+    """((case, "nominal" | "perturbed"), Scenario) of every run of a trial."""
+    base = default_params()
+    perturbed_plant = {"beta_e": base.beta_e * PERTURBED_BETA,
+                       "kq1": (np.asarray(base.kq1) * PERTURBED_KQ).tolist(),
+                       "kq2": (np.asarray(base.kq2) * PERTURBED_KQ).tolist()}
+    believed = {"beta_e": base.beta_e, "kq1": list(base.kq1), "kq2": list(base.kq2)}
+    out = []
+    for case in TRAINING_CASES:
+        nominal = get_case(case).override({"controller.name": name, "controller.gain_set": "paper",
+                                           "controller.gains": options})
+        out.append(((case, "nominal"), nominal))
+        perturbed = nominal.override({"plant.params": {**nominal.plant.params, **perturbed_plant},
+                                      "controller.nominal": {**nominal.controller.nominal, **believed}})
+        out.append(((case, "perturbed"), perturbed))
+    return out
+
+
+def run_metrics(scenario) -> dict:
+    """One run's metrics (where it is scheduled: only the metrics travel back); a run that raises gives
+    the metrics of :meth:`RunResult.failed <hydroarc_mj.run.result.RunResult.failed>` (an infeasible trial,
+    never a crashed tuning)."""
+    return run_safely(scenario).metrics()
+
+
+def map_runs(scenarios: list, executor=None) -> list:
+    """:func:`run_metrics` of every scenario, in order, on ``executor`` (an
+    :class:`~hydroarc_mj.experiments.executor.Executor`; None: here, one after another)."""
+    if executor is None:
+        return [run_metrics(s) for s in scenarios]
+    return executor.map(run_metrics, scenarios)
+
+
+def _bad(m: dict) -> bool:
+    return bool(m.get("failed") or m.get("diverged")) or not np.all(np.isfinite(m.get(ERROR_KEY, [math.nan])))
+
+
+def score(metrics: dict) -> Evaluation:
+    """Objective and constraints from the metrics of a trial's runs (see the module docstring)."""
+    diverged = sum(_bad(m) for m in metrics.values())
+    nominal = [metrics[(c, "nominal")] for c in TRAINING_CASES]
+    if any(_bad(m) for m in nominal):
+        objective = INFEASIBLE_OBJECTIVE
+    else:
+        objective = geometric_mean(np.concatenate([np.asarray(m[ERROR_KEY], float) for m in nominal]))
+    noise = metrics[(NOISE_CASE, "nominal")]
+    tv = max(noise.get(TV_KEY) or [math.inf]) if not _bad(noise) else math.inf
+    sat = max((max(m.get(SATURATION_KEY) or [0.0]) if not _bad(m) else 1.0) for m in nominal)
+    ratios = []
+    for c in TRAINING_CASES:
+        m0, m1 = metrics[(c, "nominal")], metrics[(c, "perturbed")]
+        if _bad(m0) or _bad(m1):
+            ratios.append(math.inf)
+        else:
+            ratios.append(float(np.max(np.asarray(m1[ERROR_KEY]) / np.maximum(np.asarray(m0[ERROR_KEY]), 1e-12))))
+    big = 1e6   # a violated constraint's value when its runs diverged (Optuna wants finite numbers)
+    constraints = {"valve_tv": min(tv / TV_LIMIT - 1.0, big), "saturation": sat - SATURATION_LIMIT,
+                   "robustness": min(max(ratios) / ROBUST_RATIO - 1.0, big), "diverged": float(diverged)}
+    return Evaluation(objective, constraints, metrics)
+
+
+def evaluate(name: str, options: dict, executor=None) -> Evaluation:
+    """Controller ``name`` with ``options`` on the training scenarios (on ``executor``, or here)."""
+    runs = training_scenarios(name, options)
+    results = map_runs([s for _, s in runs], executor)
+    return score({key: m for (key, _), m in zip(runs, results)})
+
+
+# ------------------------------------------------------------------------------------------- tuning
+@dataclasses.dataclass
+class TuningReport:
+    name: str
+    out: Path
+    best: dict | None                 # the record written (None: no feasible trial)
+    history: list                     # per trial: number, objective, feasible, constraints, options
+    wall_s: float
+    files: list
+
+
+def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str | None = None,
+         progress: bool = True) -> TuningReport:
+    """Tune controller ``name`` with ``trials`` trials (see the module docstring); ``executor`` where each
+    trial's runs go (an :class:`~hydroarc_mj.experiments.executor.Executor`; None: in this process)."""
+    import optuna
+
+    space = search_space(name)
+    if not (isinstance(trials, int) and trials >= 1):
+        raise TuningError(f"trials must be an integer >= 1; got {trials!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)   # constraints: Trial.set_constraint
+    study = optuna.create_study(direction="minimize", sampler=sampler, study_name=f"hydroarc-{name}")
+    study.enqueue_trial(default_params_of(name, space))
+    history = []
+    t0 = time.perf_counter()
+    for k in range(trials):
+        trial = study.ask()
+        options = _suggest(trial, space)
+        ev = evaluate(name, options, executor)
+        for key in CONSTRAINTS:
+            trial.set_constraint(key, ev.constraints[key])
+        study.tell(trial, ev.objective)
+        history.append(dict(number=k, objective=ev.objective, feasible=ev.feasible, constraints=ev.constraints,
+                            options=options))
+        if progress:
+            best = min((h["objective"] for h in history if h["feasible"]), default=math.nan)
+            print(f"tune {name}: trial {k + 1}/{trials} objective {ev.objective * 1e3:.4g} mrad"
+                  f"{'' if ev.feasible else ' (infeasible)'}; best feasible {best * 1e3:.4g} mrad",
+                  file=sys.stderr, flush=True)
+    wall = time.perf_counter() - t0
+    feasible = [h for h in history if h["feasible"]]
+    best = None
+    files = [write_history(history, out / "history.csv"), history_figure(name, history, out / "history.png")]
+    if feasible:
+        b = min(feasible, key=lambda h: h["objective"])
+        best = {"command": command or f"hydroarc tune --controller {name} --trials {trials} --seed {seed}",
+                "trials": trials, "seed": seed, "sampler": "optuna TPESampler(multivariate=True)",
+                "optuna": optuna.__version__, "best_trial": b["number"], "objective": b["objective"],
+                "objective_paper": history[0]["objective"], "paper_feasible": history[0]["feasible"],
+                "wall_s": round(wall, 1), "constraints": b["constraints"], "gains": b["options"]}
+        files.append(write_record(name, best, out / f"{name}.toml"))
+    return TuningReport(name, out, best, history, wall, files)
+
+
+def write_history(history: list, path: Path) -> Path:
+    import csv
+
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "objective_rad", "feasible", *CONSTRAINTS, "gains"])
+        for h in history:
+            w.writerow([h["number"], repr(h["objective"]), h["feasible"],
+                        *(repr(h["constraints"][c]) for c in CONSTRAINTS), json.dumps(h["options"])])
+    return path
+
+
+def history_figure(name: str, history: list, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), constrained_layout=True)
+    n = np.array([h["number"] for h in history]) + 1
+    obj = np.array([h["objective"] for h in history]) * 1e3
+    ok = np.array([h["feasible"] for h in history])
+    ax.semilogy(n[ok], obj[ok], "o", ms=3, color="C0", label="feasible trial")
+    ax.semilogy(n[~ok], obj[~ok], "x", ms=3, color="C3", alpha=0.5, label="infeasible trial")
+    best = np.minimum.accumulate(np.where(ok, obj, np.inf))
+    ax.step(n[np.isfinite(best)], best[np.isfinite(best)], where="post", color="k", label="best feasible")
+    ax.set(xlabel="trial", ylabel="objective [mrad]",
+           title=f"{name}: geometric mean of max|e| after 0.5 s (trial 1: paper gains)")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def read_history(path) -> list:
+    """A history.csv back as the list :func:`tune` made."""
+    import csv
+
+    with Path(path).open(newline="") as fh:
+        return [dict(number=int(r["trial"]), objective=float(r["objective_rad"]), feasible=r["feasible"] == "True",
+                     constraints={c: float(r[c]) for c in CONSTRAINTS}, options=json.loads(r["gains"]))
+                for r in csv.DictReader(fh)]
+
+
+def histories_figure(histories: dict, path) -> Path:
+    """Best feasible objective against trial for several controllers (name -> history) in one figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8.0, 3.8), constrained_layout=True)
+    for i, (name, history) in enumerate(histories.items()):
+        n = np.array([h["number"] for h in history]) + 1
+        obj = np.array([h["objective"] if h["feasible"] else np.inf for h in history]) * 1e3
+        best = np.minimum.accumulate(obj)
+        ok = np.isfinite(best)
+        ax.step(n[ok], best[ok], where="post", color=f"C{i}", label=name)
+        if history[0]["feasible"]:
+            ax.plot(1, history[0]["objective"] * 1e3, "o", color=f"C{i}")
+    ax.set_yscale("log")
+    ax.set(xlabel="trial", ylabel="best feasible objective [mrad]",
+           title="tuning: geometric mean of max|e| after 0.5 s, training cases (dot: paper gains, where feasible)")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def write_record(name: str, record: dict, path: Path) -> Path:
+    import tomli_w
+
+    path.write_text(tomli_w.dumps({name: record}))
+    return path
+
+
+def merge_record(name: str, record: dict, gain_file: Path) -> Path:
+    """Put ``record`` as ``[name]`` into ``gain_file`` (the others kept, the file's header comment kept)."""
+    import tomli_w
+
+    gain_file = Path(gain_file)
+    text = gain_file.read_text() if gain_file.exists() else ""
+    header = "".join(line + "\n" for line in itertools.takewhile(lambda t: t.startswith("#"), text.splitlines()))
+    data = tomllib.loads(text) if text else {}
+    data[name] = record
+    gain_file.write_text(header + ("\n" if header else "") + tomli_w.dumps(dict(sorted(data.items()))))
+    return gain_file
+
+
+__all__ = ["CONSTRAINTS", "Evaluation", "TRAINING_CASES", "TuningError", "evaluate", "score", "search_space",
+           "tune"]

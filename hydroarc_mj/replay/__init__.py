@@ -1,0 +1,1 @@
+"""Runs to look at: Rerun recordings, offscreen renders of the arm and screenshots of the viewer."""

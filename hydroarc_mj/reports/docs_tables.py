@@ -1,0 +1,94 @@
+"""Tables that commands measure and write into the documentation themselves, so that no number a run
+measures is typed by hand: each sits in README.md or docs/*.md between two marker lines,
+
+    <!-- hydroarc:NAME begin (written by: COMMAND) -->
+    ...
+    <!-- hydroarc:NAME end -->
+
+and ``COMMAND --docs`` rewrites what is between them in every file that has them (nothing else of the
+file changes). ``study-table`` is written by ``hydroarc study --docs`` (:func:`study_table`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+from hydroarc_mj.control import registry
+from hydroarc_mj.run.result import ERROR_KEY, TV_KEY
+
+#: the paper cases as the tables name them
+CASE_LABELS = {"no_load": "1 no load", "load": "2 load 30 kg", "noise": "3 sensor noise"}
+
+
+def marker_pattern(name: str) -> re.Pattern:
+    return re.compile(rf"(<!-- hydroarc:{re.escape(name)} begin[^\n]*-->\n)(.*?)(<!-- hydroarc:{re.escape(name)} end -->)",
+                      re.S)
+
+
+def read_block(text: str, name: str) -> str | None:
+    """What is between the markers of block ``name`` in ``text`` (None if it has none)."""
+    m = marker_pattern(name).search(text)
+    return None if m is None else m.group(2)
+
+
+def replace_block(text: str, name: str, content: str) -> str:
+    """``text`` with block ``name``'s content replaced (every occurrence)."""
+    body = content if content.endswith("\n") else content + "\n"
+    return marker_pattern(name).sub(lambda m: m.group(1) + body + m.group(3), text)
+
+
+def doc_files(root: Path) -> list[Path]:
+    """README.md and docs/*.md under ``root``."""
+    root = Path(root)
+    return [p for p in [root / "README.md", *sorted((root / "docs").glob("*.md"))] if p.is_file()]
+
+
+def write_block(root: Path, name: str, content: str) -> list[Path]:
+    """Write block ``name`` into every documentation file under ``root`` that has its markers; the files
+    written (a ValueError if none has them: the block would go nowhere)."""
+    written = []
+    for path in doc_files(root):
+        text = path.read_text()
+        if read_block(text, name) is None:
+            continue
+        new = replace_block(text, name, content)
+        if new != text:
+            path.write_text(new)
+        written.append(path)
+    if not written:
+        raise ValueError(f"no file under {root} (README.md, docs/*.md) has the markers of block {name!r}")
+    return written
+
+
+def _mrad(values) -> str:
+    return ", ".join("n/a" if v is None or not math.isfinite(v) else f"{1e3 * v:.3g}" for v in values)
+
+
+def _tv(m: dict) -> str:
+    tv = (m.get(TV_KEY) or [math.nan])[0]
+    return "n/a" if tv is None or not math.isfinite(tv) else f"{tv:.4g}"
+
+
+def study_table(metrics_by_gain_set: dict) -> str:
+    """The study's headline table: per case and controller, max|e| after 0.5 s and RMS e [mrad] with the
+    tuned and with the paper gains, and the swing valve's total variation under each.
+
+    ``metrics_by_gain_set``: {"tuned": {case: {controller: RunResult.metrics()}}, "paper": {...}}."""
+    tuned, paper = metrics_by_gain_set["tuned"], metrics_by_gain_set["paper"]
+    lines = ["| case | controller | tuned: max\\|e\\| swing, boom, stick | RMS | paper gains: max\\|e\\| | RMS "
+             "| swing valve TV tuned / paper [V/s] |", "|---|---|---|---|---|---|---|"]
+    for case, by_ctrl in tuned.items():
+        for i, ctrl in enumerate(by_ctrl):
+            t, p = by_ctrl[ctrl], paper[case][ctrl]
+            lines.append(f"| {CASE_LABELS.get(case, case) if i == 0 else ''} | {_label(ctrl)} | {_mrad(t[ERROR_KEY])} "
+                         f"| {_mrad(t['rms_e'])} | {_mrad(p[ERROR_KEY])} | {_mrad(p['rms_e'])} | {_tv(t)} / {_tv(p)} |")
+    return "\n".join(lines) + "\n"
+
+
+def _label(name: str) -> str:
+    try:
+        return registry.label(name)
+    except ValueError:
+        return name

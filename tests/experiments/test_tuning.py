@@ -1,0 +1,141 @@
+"""The tuning protocol (hydroarc tune) and the gain sets: the objective and constraints by hand, the search
+space's mapping, the committed tuned gains reproducing their recorded objective, tuned as the default and
+paper gains one option away."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hydroarc_controllers.gain_sets import tuned_records
+from hydroarc_mj import cli
+from hydroarc_mj.control import registry
+from hydroarc_mj.control.controller import Controller, Gain
+from hydroarc_mj.experiments import tuning
+from hydroarc_mj.run.build import run_case
+from hydroarc_mj.run.result import ERROR_KEY, SATURATION_KEY, TV_KEY
+from hydroarc_mj.run.scenario import ScenarioError
+
+BUILTIN = registry.builtin_names()
+
+
+def _metrics(err, tv=(100.0, 100.0, 100.0), sat=(0.0, 0.0, 0.0), diverged=None):
+    return {ERROR_KEY: list(err), TV_KEY: list(tv), SATURATION_KEY: list(sat), "diverged": diverged}
+
+
+def test_score_by_hand():
+    """Objective: the geometric mean of the 9 nominal max|e|; each constraint from its worst run."""
+    nominal = {"no_load": (1e-4, 2e-4, 4e-4), "load": (1e-3, 1e-3, 1e-3), "noise": (2e-4, 2e-4, 2e-4)}
+    metrics = {}
+    for case, err in nominal.items():
+        tv = (1500.0, 900.0, 200.0) if case == "noise" else (5000.0, 5000.0, 5000.0)   # only the noise case counts
+        sat = (0.0, 0.02, 0.0) if case == "load" else (0.0, 0.0, 0.0)
+        metrics[case, "nominal"] = _metrics(err, tv, sat)
+        scale = 6.0 if case == "no_load" else 1.0   # perturbed/nominal = 6 on no_load's joints
+        metrics[case, "perturbed"] = _metrics(np.asarray(err) * scale)
+    ev = tuning.score(metrics)
+    by_hand = (1e-4 * 2e-4 * 4e-4 * 1e-9 * 8e-12) ** (1.0 / 9.0)
+    assert ev.objective == pytest.approx(by_hand, rel=1e-12)
+    assert ev.constraints == pytest.approx({"valve_tv": 0.5, "saturation": 0.01, "robustness": 1.0, "diverged": 0.0})
+    assert not ev.feasible
+    # within every limit: feasible
+    ok = {k: _metrics(m[ERROR_KEY], (900.0,) * 3) for k, m in metrics.items()}
+    ok.update({(c, "perturbed"): _metrics(np.asarray(nominal[c]) * 2.9) for c in nominal})
+    good = tuning.score(ok)
+    assert good.feasible and good.constraints["robustness"] == pytest.approx(2.9 / 3 - 1)
+    # a diverged perturbed run: infeasible, finite numbers for Optuna
+    ok["load", "perturbed"] = _metrics([math.nan] * 3, diverged="NaN at t = 1.2 s")
+    bad = tuning.score(ok)
+    assert not bad.feasible and bad.constraints["diverged"] == 1.0 and bad.constraints["robustness"] == 1e6
+    assert bad.objective == good.objective   # the nominal runs are unchanged
+    ok["noise", "nominal"] = {"error": "ValueError: x", "failed": True}
+    assert tuning.score(ok).objective == tuning.INFEASIBLE_OBJECTIVE
+
+
+def test_search_space_maps_to_options_and_holds_fixed_entries():
+    space = {"k1": Gain(10.0, 100.0), "K2": Gain(1.0, 10.0, size=3), "G": Gain((5.0, 1.0), (5.0, 2.0), size=2)}
+    assert tuning.parameter_names(space) == ["k1", "K2[0]", "K2[1]", "K2[2]", "G[1]"]
+    params = {"k1": 20.0, "K2[0]": 2.0, "K2[1]": 3.0, "K2[2]": 4.0, "G[1]": 1.5}
+    assert tuning.options_from_params(space, params) == {"k1": 20.0, "K2": [2.0, 3.0, 4.0], "G": [5.0, 1.5]}
+    # the paper gains as the first trial, clipped into the ranges (backstepping: K2 = 12000, 12000, 4000)
+    bs = tuning.search_space("backstepping")
+    start = tuning.default_params_of("backstepping", bs)
+    assert start == {"k1": 60.0, "K2[0]": 12000.0, "K2[1]": 12000.0, "K2[2]": 4000.0,
+                     "K3[0]": 300.0, "K3[1]": 300.0, "K3[2]": 300.0}
+    for name in BUILTIN:   # every built-in controller states its space, and every range is a real range
+        for opt, g in tuning.search_space(name).items():
+            assert opt in registry.option_names(name), (name, opt)
+            lo, hi = np.broadcast_to(g.low, (g.size,)), np.broadcast_to(g.high, (g.size,))
+            assert np.all(lo <= hi) and (not g.log or np.all(lo > 0)), (name, opt)
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_committed_tuned_gains_reproduce_their_recorded_objective(name):
+    """The gains in controllers/tuned_gains.toml, evaluated again, give the objective and constraints the
+    tuning recorded (to 1e-9): a change of the plant, a controller or the protocol shows here."""
+    record = tuned_records()[name]
+    ev = tuning.evaluate(name, dict(record["gains"]))
+    assert ev.objective == pytest.approx(record["objective"], rel=1e-9, abs=0)
+    for key, value in record["constraints"].items():
+        assert ev.constraints[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    assert ev.feasible
+    assert record["trials"] == tuned_records()[BUILTIN[0]]["trials"], "one trial budget for every controller"
+    assert record["objective"] <= record["objective_paper"] or not record["paper_feasible"]
+
+
+def test_tuned_gains_are_the_default_and_paper_gains_one_option_away(tmp_path, capsys):
+    record = tuned_records()["backstepping"]
+    tuned = run_case("no_load", "backstepping", duration=0.6)
+    paper = run_case("no_load", "backstepping", duration=0.6, gains="paper")
+    assert tuned.gain_set == "tuned" and tuned.gains == record["gains"]
+    assert paper.gain_set == "paper" and paper.gains == {}
+    assert not np.array_equal(tuned.u, paper.u)
+    over = run_case("no_load", "backstepping", duration=0.1, controller_options={"k1": 50.0})
+    assert over.gains == {**record["gains"], "k1": 50.0}
+    # the command: --gains paper
+    assert cli.main(["run", "no_load", "--controller", "backstepping", "--duration", "0.6", "--gains", "paper",
+                     "--out", str(tmp_path)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["gain_set"] == "paper" and printed[ERROR_KEY] == paper.metrics()[ERROR_KEY]
+    # a gain set the controller does not have: named in the error
+    from hydroarc_mj.run.cases import get_case
+
+    with pytest.raises(ScenarioError) as err:
+        get_case("no_load").override({"controller.name": "pid", "controller.gain_set": "fast"})
+    assert err.value.path == ("controller", "gain_set") and "has no gain set 'fast'" in str(err.value)
+
+
+class _Untunable(Controller):
+    name = "test_tuning_untunable"
+
+    def reset(self, t, meas):
+        pass
+
+    def update(self, t, meas):
+        return np.zeros(3)
+
+
+def test_a_controller_without_tuned_gains_runs_its_own_and_cannot_be_tuned(capsys):
+    registry.register("test_tuning_untunable", _Untunable)
+    assert registry.resolve_gain_set("test_tuning_untunable", None) == ("paper", {})
+    assert cli.main(["tune", "--controller", "test_tuning_untunable", "--trials", "2", "--out", "x"]) == 2
+    assert "states no search_space" in capsys.readouterr().err
+    assert cli.main(["tune", "--controller", "nope", "--trials", "2", "--out", "x"]) == 2
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["tune", "--controller", "pid", "--trials", "0", "--out", "x"])
+    assert exc.value.code == 2
+
+
+def test_tuning_is_seeded_and_starts_from_the_paper_gains(tmp_path):
+    """Two tunings with one seed make one history; its first trial is the paper gains."""
+    a = tuning.tune("backstepping", 3, tmp_path / "a", seed=5, progress=False)
+    b = tuning.tune("backstepping", 3, tmp_path / "b", seed=5, progress=False)
+    assert [h["options"] for h in a.history] == [h["options"] for h in b.history]
+    assert [h["objective"] for h in a.history] == [h["objective"] for h in b.history]
+    start = a.history[0]
+    assert start["options"] == {"k1": 60.0, "K2": [12000.0, 12000.0, 4000.0], "K3": [300.0, 300.0, 300.0]}
+    assert start["objective"] == tuning.evaluate("backstepping", {}).objective
+    assert len({json.dumps(h["options"]) for h in a.history}) == 3
+    assert (tmp_path / "a" / "history.csv").read_text().count("\n") == 4
+    assert (tmp_path / "a" / "history.png").stat().st_size > 5e3
