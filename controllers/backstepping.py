@@ -33,7 +33,7 @@ Step 2.  dP_L/dt = beta_e (Q_L - Q_0),  Q_0 = (A1^2/V1 + A2^2/V2) dx/dq qd  (eq.
 Nothing here is robust to what the model leaves out: the seal friction, the payload and noise act on
 the errors directly through the linear gains. The defaults are backstepping-size gains (k1 = 60 1/s,
 K2 = 12000, 12000, 4000 N m s/rad, K3 = 300 1/s: the "paper" gain set of this baseline, whose numbers
-with ``acceleration="reference"`` are the README's); its "tuned" set comes from ``hydroarc tune``.
+with ``acceleration="reference"`` are in docs/controllers.md); its "tuned" set comes from ``hydroarc tune``.
 """
 
 from __future__ import annotations

@@ -55,7 +55,7 @@ The inertia law under sensor noise (what is added to the textbook law, both opti
   gains + J~^2 / (2 gamma_J T) >= 0, bounded by the projection: the ARC's guaranteed tracking bound
   stands, asymptotic tracking under constant J no longer follows from it. The cost: a payload that
   changes late in a run is followed slowly (after t = 10 T, at a tenth of the rate).
-Measured (README, "Long runs"): the 10-cycle noisy run's last / first max|e| was 0.85, 2.36, 2.99 with
+Measured (docs/controllers.md, "Long runs"): the 10-cycle noisy run's last / first max|e| was 0.85, 2.36, 2.99 with
 the textbook law and its tuned gains (J_boom 32 -> 131 kg m^2); each addition alone did not hold it
 (those gains: delayed regressor 0.45, 0.85, 3.39; a decreasing rate, T = 4 s, 0.66, 0.96, 3.50), both
 together (T = 1 s, gains retuned with the law) 0.72, 1.04, 0.85.

@@ -29,12 +29,12 @@ Choices and departures from the printed equations (each derived from the Lyapuno
   estimate inside the projection set: the design's guaranteed transient (conditions i, ii) does not
   depend on how it is obtained, and its rate enters dP^_Ld/dt through dP_Ld/dtheta^ as the gradient law's
   does. What changes is the asymptotic argument: V2 no longer cancels the m_L error term, which is left
-  to the estimator's convergence (measured: within 0.35 kg on every scenario tried, README). Why: the
+  to the estimator's convergence (measured: within 0.35 kg on every scenario tried, docs/controllers.md). Why: the
   gradient law's regressor and z2 share the velocity noise (E[phi2' z2] holds k1 sum M_L,ii sigma_qd^2) and
   it drifts along the direction in which m_L and T_n trade; the paper's law is ``"gradient"``.
 * ``velocity="measured"``: P_Ld at the measured qd instead of ydot_r (the observer kept for yddot_r), a
   departure from the paper's design; its derivative is still taken along yddot_r, so the uncalculable
-  part dP_Ld/dqd (qdd - yddot_r) is left to the feedback. Not the default (README: it doubles the valve's
+  part dP_Ld/dqd (qdd - yddot_r) is left to the feedback. Not the default (docs/controllers.md: it doubles the valve's
   activity under noise).
 """
 

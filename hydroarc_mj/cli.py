@@ -80,6 +80,12 @@ def positive_int(text: str) -> int:
     return v
 
 
+def _add_docs_option(p, what: str, block: str, note: str = "") -> None:
+    p.add_argument("--docs", type=Path, nargs="?", const=Path("."), default=None, metavar="ROOT",
+                   help=f"also write {what} into README.md and docs/*.md under ROOT (default: here), between "
+                        f"their {block} markers{note}")
+
+
 # ------------------------------------------------------------------------------------------- study
 def _add_study(sub) -> None:
     p = sub.add_parser("study", help="the paper's comparative study (every controller on every case)",
@@ -98,9 +104,7 @@ def _add_study(sub) -> None:
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recordings")
     p.add_argument("--gains", nargs="+", action="extend", choices=list(GAIN_SETS),
                    help="gain sets (default: tuned paper; the first is the headline of figures and file names)")
-    p.add_argument("--docs", type=Path, nargs="?", const=Path("."), default=None, metavar="ROOT",
-                   help="also write the study table into README.md and docs/*.md under ROOT (default: here), "
-                        "between their study-table markers; the whole study only")
+    _add_docs_option(p, "the study table", "study-table", "; the whole study only")
     p.set_defaults(func=_study)
 
 
@@ -152,7 +156,7 @@ def _add_run(sub) -> None:
     p = sub.add_parser("run", help="one closed-loop run of a scenario file, saved as <name>.npz/.json",
                        description="One closed-loop run described by a scenario file (TOML: [plant], [motion], "
                                    "[sensors], [disturbance], [controller]; every key optional, the defaults are "
-                                   "the paper's case 1; see the README, 'Your own experiment'). Writes <name>.npz "
+                                   "the paper's case 1; see docs/experiments.md). Writes <name>.npz "
                                    "(arrays) and <name>.json (metrics), with --record the Rerun recording "
                                    "<name>.rrd; <name> is the scenario's name, with -<controller> appended when "
                                    "--controller names it. The same run from Python: "
@@ -276,6 +280,7 @@ def _add_sweep(sub) -> None:
                    help="threads of each LocalCluster process (default 1); runs on threads go side by side")
     p.add_argument("--keep-arrays", action="store_true", help="also write each run's arrays to DIR/arrays/<run_id>.npz")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_docs_option(p, "the sweep's error table", "sweep-<sweep file stem>")
     p.set_defaults(func=_sweep)
 
 
@@ -295,7 +300,7 @@ def _sweep(args) -> int:
     try:
         report = run_sweep(sweep, args.out, scheduler=args.scheduler, workers=args.workers,
                            keep_arrays=args.keep_arrays, serial=args.serial, progress=not args.no_progress,
-                           threads_per_worker=args.threads_per_worker)
+                           threads_per_worker=args.threads_per_worker, docs=args.docs)
     except SweepRefused as exc:
         print(f"hydroarc sweep: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -306,12 +311,14 @@ def _sweep(args) -> int:
     print(f"{len(sweep.runs)} runs: {report.computed} computed now, {report.reused} from the table; "
           f"{report.failed} failed, {report.diverged} diverged; {info['wall_s']:.1f} s; "
           f"summary in {report.out / 'summary.md'}")
+    for path in info.get("docs_written", []):
+        print(f"error table written into {path}")
     return EXIT_RUN_FAILED if report.failed else EXIT_OK
 
 
 # ------------------------------------------------------------------------------------------- checks
 def _add_checks(sub) -> None:
-    from hydroarc_mj.arm.model import DEFAULT_TIMESTEP
+    from hydroarc_mj.arm.assets import DEFAULT_TIMESTEP
 
     p = sub.add_parser("crosscheck", help="the MuJoCo plant against the scipy reference ODE, shrinking steps",
                        description="Open loop under the cross-check valve commands, 20 kg payload, 2 s, friction "
@@ -445,7 +452,8 @@ def _add_cluster_options(p) -> None:
 def _add_tune(sub) -> None:
     p = sub.add_parser("tune", help="tune a controller's gains (Optuna, the one protocol of every controller)",
                        description="Tune a controller's gains with Optuna's seeded TPE sampler under the budget, "
-                                   "objective and constraints shared by every controller (hydroarc_mj.experiments.tuning): "
+                                   "objective and constraints shared by every controller "
+                                   "(hydroarc_mj.experiments.tuning): "
                                    "each trial runs the paper's three cases on the nominal and on a perturbed arm "
                                    "in parallel on Dask. Writes DIR/history.csv, DIR/history.png and "
                                    "DIR/<controller>.toml (the record to commit).")
@@ -506,6 +514,7 @@ def _add_compare(sub) -> None:
     p.add_argument("--scenario", nargs="+", action="extend", help="scenario names (default: all)")
     p.add_argument("--duration", type=positive_float, default=None, help="simulated time per run [s]")
     _add_cluster_options(p)
+    _add_docs_option(p, "the comparison's matrix", "compare-table", "; the whole comparison only")
     p.set_defaults(func=_compare)
 
 
@@ -517,7 +526,11 @@ def _compare(args) -> int:
         return EXIT_BAD_INPUT
     try:
         with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
-            report = run_compare(args.out, args.controller, args.gains, executor, args.scenario, args.duration)
+            report = run_compare(args.out, args.controller, args.gains, executor, args.scenario, args.duration,
+                                 docs=args.docs)
+    except ValueError as exc:
+        print(f"hydroarc compare: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except ExecutorError as exc:
         print(f"hydroarc compare: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED

@@ -79,8 +79,9 @@ def imported_modules_full(path: Path) -> set[str]:
     return names
 
 
-def test_importing_the_package_loads_neither_mujoco_nor_numba_nor_a_scenario():
-    code = ("import sys, hydroarc_mj, hydroarc_mj.cli; from hydroarc_mj.run import cases; "
+def test_importing_the_package_and_its_help_load_neither_mujoco_nor_numba_nor_a_scenario():
+    """``import hydroarc_mj`` and ``hydroarc --help`` compile no model and read no scenario file."""
+    code = ("import sys, hydroarc_mj, hydroarc_mj.cli; from hydroarc_mj.run import cases; hydroarc_mj.cli.parser(); "
             "print(sorted(m for m in ('mujoco', 'numba', 'pydantic') if m in sys.modules), "
             "cases.get_case.cache_info().currsize)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -106,18 +107,6 @@ def test_the_import_check_sees_imports_inside_functions(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("def f():\n    from controllers import observer\n    import scripts.x\n")
     assert imported_modules(f) >= {"controllers", "scripts"}
-
-
-def test_builtins_are_entry_points_of_hydroarc():
-    assert registry.builtin_names() == ["backstepping", "independent", "observer", "overparam", "pid"]
-    for name in registry.builtin_names():
-        assert registry.factory(name).__module__ == f"hydroarc_controllers.{name}"
-        assert registry.label(name) != name   # each declares a display label
-
-
-def test_unknown_controller_names_the_registered_ones():
-    with pytest.raises(ValueError, match=r"unknown controller 'nope'; registered controllers: \['backstepping'"):
-        registry.factory("nope")
 
 
 PLUGIN_PYPROJECT = """

@@ -35,6 +35,7 @@ SCENARIO_DIR = _scenario_dir()
 ARM_XML = MJCF_DIR / "arm.xml"
 SCENE_XML = MJCF_DIR / "scene.xml"
 HOME_KEY = "home"   # the keyframe holding the arm's rest pose
+MAX_TIMESTEP = 0.01   # [s] the plant steps a model is built with: (0, MAX_TIMESTEP]
 
 _ARM = ET.parse(ARM_XML).getroot()
 #: the plant step of the MJCF [s] (the one source of it)

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 
 from hydroarc_mj.arm import callbacks
-from hydroarc_mj.arm.assets import ARM_XML, DEFAULT_TIMESTEP, HOME_POSE, MJCF_DIR, SCENE_XML
+from hydroarc_mj.arm.assets import ARM_XML, DEFAULT_TIMESTEP, HOME_POSE, MAX_TIMESTEP, MJCF_DIR, SCENE_XML
 from hydroarc_mj.arm.hydraulics import N_BASE_ACT, N_CYLINDER_PARAMS, CylinderParam, pack_params, spool_order
 from hydroarc_mj.arm.params import JOINT_NAMES, ArmParams, default_params
 
@@ -129,8 +129,8 @@ def configure_model(m: mujoco.MjModel, params: ArmParams | None = None, payload:
     """
     params = default_params() if params is None else params
     payload = check_payload(payload)
-    if timestep is not None and not (np.isfinite(timestep) and 0 < timestep <= 0.01):
-        raise ValueError(f"timestep must be in (0, 0.01] s; got {timestep}")
+    if timestep is not None and not (np.isfinite(timestep) and 0 < timestep <= MAX_TIMESTEP):
+        raise ValueError(f"timestep must be in (0, {MAX_TIMESTEP:g}] s; got {timestep}")
     if m.nuser_actuator < N_CYLINDER_PARAMS:
         raise ValueError("the model has no room for the cylinder parameters: compile it from arm_spec()")
     if timestep is not None:
@@ -150,8 +150,8 @@ def build_model(params: ArmParams | None = None, payload: float = 0.0,
     """Compile the arm and write the hydraulic parameters and the payload mass into it (:func:`arm_spec`,
     :func:`compile_spec`, :func:`configure_model`)."""
     check_payload(payload)
-    if timestep is not None and not (np.isfinite(timestep) and 0 < timestep <= 0.01):
-        raise ValueError(f"timestep must be in (0, 0.01] s; got {timestep}")
+    if timestep is not None and not (np.isfinite(timestep) and 0 < timestep <= MAX_TIMESTEP):
+        raise ValueError(f"timestep must be in (0, {MAX_TIMESTEP:g}] s; got {timestep}")
     return configure_model(compile_spec(arm_spec(params, xml_path, timestep)), params, payload, timestep)
 
 

@@ -12,11 +12,11 @@ called once per sample from the Python loop. One whose law is compiled with numb
 as a :class:`Kernel` (:meth:`Controller.kernel`): then a run on the MuJoCo arm is one compiled call
 (:mod:`hydroarc_mj.run.loop`), with no Python per sample, and can run on a thread beside others.
 
-Gains come in named sets (:data:`hydroarc_mj.control.registry.GAIN_SETS`): "paper" is the constructor's defaults (the paper's gains
-for its controllers, hand-set ones for the baselines), "tuned" what ``hydroarc tune`` found under the
-one budget and constraints shared by every controller (:mod:`hydroarc_mj.experiments.tuning`). A controller
-declares the sets it has (:meth:`Controller.gain_sets`) and the ranges the tuner may search
-(:attr:`Controller.search_space`, one :class:`Gain` per option).
+Gains come in named sets (:data:`hydroarc_mj.control.registry.GAIN_SETS`): "paper" is the constructor's
+defaults (the paper's gains for its controllers, hand-set ones for the baselines), "tuned" what ``hydroarc
+tune`` found under the one budget and constraints shared by every controller
+(:mod:`hydroarc_mj.experiments.tuning`). A controller declares the sets it has (:meth:`Controller.gain_sets`)
+and the ranges the tuner may search (:attr:`Controller.search_space`, one :class:`Gain` per option).
 """
 
 from __future__ import annotations

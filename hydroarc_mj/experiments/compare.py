@@ -23,6 +23,7 @@ from pathlib import Path
 from hydroarc_mj.arm.assets import SCENARIO_DIR
 from hydroarc_mj.control import registry
 from hydroarc_mj.experiments.tuning import map_runs
+from hydroarc_mj.reports.docs_tables import check_block, compare_table, write_block
 from hydroarc_mj.reports.summary import strict_json
 from hydroarc_mj.run.cases import CASES, PAPER_CASES
 from hydroarc_mj.run.result import ERROR_KEY, PAYLOAD_KEY, SATURATION_KEY, TV_KEY, geometric_mean
@@ -54,9 +55,15 @@ class CompareReport:
 
 
 def run_compare(out, controllers=None, gain_sets=None, executor=None, scenarios=None,
-                duration: float | None = None) -> CompareReport:
+                duration: float | None = None, docs=None) -> CompareReport:
     """Run the comparison into ``out`` (see the module docstring) on ``executor`` (an
-    :class:`~hydroarc_mj.experiments.executor.Executor`; None: here, one after another)."""
+    :class:`~hydroarc_mj.experiments.executor.Executor`; None: here, one after another). ``docs``: a
+    checkout's root folder, whose README.md and docs/*.md get the matrix (block ``compare-table``); the
+    whole comparison only (every built-in controller, both gain sets, every scenario, the whole motions)."""
+    if docs is not None:
+        if controllers or gain_sets or scenarios or duration is not None:
+            raise ValueError("the documentation's comparison table is written by the whole comparison only")
+        check_block(docs, "compare-table")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ctrls = list(dict.fromkeys(controllers or registry.builtin_names()))
@@ -83,6 +90,8 @@ def run_compare(out, controllers=None, gain_sets=None, executor=None, scenarios=
     rows = [dict(key, metrics=m) for (key, _), m in zip(tasks, results)]
     files = [write_json(rows, wall, out / "compare.json"), write_csv(rows, out / "compare.csv"),
              write_markdown(rows, wall, out / "compare.md")]
+    if docs is not None:
+        files += write_block(docs, "compare-table", compare_table(rows, BASELINE))
     return CompareReport(out, rows, wall, files)
 
 

@@ -26,7 +26,7 @@ from typing import NamedTuple
 from hydroarc_mj.control import registry
 from hydroarc_mj.experiments.executor import Executor, run_safely
 from hydroarc_mj.replay.recording import record_run
-from hydroarc_mj.reports.docs_tables import doc_files, study_table, write_block
+from hydroarc_mj.reports.docs_tables import check_block, study_table, write_block
 from hydroarc_mj.reports.figures import write_figures
 from hydroarc_mj.reports.findings import paper_findings
 from hydroarc_mj.reports.summary import write_summary
@@ -152,8 +152,7 @@ def run_study(out, cases=None, controllers=None, duration=None, seed: int = 0, j
         if not whole:
             raise ValueError("the documentation's study table is written by the whole study only (every case, the "
                              "built-in controllers, both gain sets, the whole motion, seed 0)")
-        if not any("hydroarc:study-table begin" in p.read_text() for p in doc_files(docs)):
-            raise ValueError(f"--docs {docs}: neither README.md nor docs/*.md there has the study table's markers")
+        check_block(docs, "study-table")
     prepare_output(out, overwrite)
     keys = list(dict.fromkeys((case, ctrl, resolved[gs, ctrl]) for gs in sets for case in cases for ctrl in ctrls))
     tasks = [StudyRun(*k, duration, seed, str(out), record) for k in keys]

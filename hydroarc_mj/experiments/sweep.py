@@ -53,6 +53,8 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 
 from hydroarc_mj.arm.params import JOINT_NAMES
 from hydroarc_mj.experiments.executor import Executor, ExecutorError, run_safely
+from hydroarc_mj.reports.docs_tables import check_block, write_block
+from hydroarc_mj.reports.sweep_report import STOPPED, error_table, write_report
 from hydroarc_mj.run.result import ERROR_KEY, PAYLOAD_KEY, SATURATION_KEY, TV_KEY, Failure
 from hydroarc_mj.run.scenario import (
     Number,
@@ -76,7 +78,6 @@ PARTIAL = ".runs.parquet.partial"
 ARRAYS = "arrays"
 RESOLVED = "sweep.toml"
 RETRIES = 1            # a task that raises outside the run (the run's own errors are rows) is tried once more
-STOPPED = ("diverged", "invalid_command")   # statuses of a run that stopped early without raising
 FLUSH_ROWS = 16        # rows per parquet row group
 
 
@@ -669,7 +670,7 @@ def _worker_memory() -> dict:
     return {"rss_mb": _rss_mb(), "peak_rss_mb": _peak_rss_mb(), "cpu_s": _cpu_s()}
 
 
-def prepare_output(out: Path, schema) -> None:
+def check_output(out: Path, schema) -> None:
     if out.exists() and not out.is_dir():
         raise SweepRefused(f"--out {out} exists and is not a folder")
     RunTable.check(out, schema)
@@ -677,19 +678,26 @@ def prepare_output(out: Path, schema) -> None:
 
 def run_sweep(sweep: Sweep | str | Path, out, scheduler: str | None = None, workers: int | None = None,
               keep_arrays: bool = False, serial: bool = False, progress: bool = True,
-              threads_per_worker: int = 1) -> SweepReport:
+              threads_per_worker: int = 1, docs=None) -> SweepReport:
     """Run the sweep's missing runs into ``out`` (see the module docstring); write the summary and figures.
 
     ``workers`` x ``threads_per_worker``: the embedded LocalCluster's processes and the threads of each. A
     run of a built-in controller is one GIL-free compiled call, and the hydraulic callbacks keep no
     state, so a worker's threads run runs side by side (what a cluster's multi-core workers do too).
+    ``docs``: a checkout's root folder, whose README.md and docs/*.md get the sweep's error table in the
+    block ``sweep-<sweep file stem>`` (:mod:`hydroarc_mj.reports.docs_tables`).
     """
-    from hydroarc_mj.reports.sweep_report import write_report
 
     sweep = load_sweep(sweep) if isinstance(sweep, (str, Path)) else sweep
+    block = f"sweep-{sweep.source.stem if sweep.source else sweep.base.name}"
+    if docs is not None:
+        try:
+            check_block(docs, block)
+        except ValueError as exc:
+            raise SweepRefused(str(exc)) from None
     out = Path(out)
     schema = table_schema(sweep.input_columns)
-    prepare_output(out, schema)   # refuses before anything is written
+    check_output(out, schema)   # refuses before anything is written
     t0 = time.perf_counter()
     done = RunTable.finished_ids(out)
     todo = [r for r in sweep.runs if r.run_id not in done]
@@ -755,7 +763,12 @@ def run_sweep(sweep: Sweep | str | Path, out, scheduler: str | None = None, work
     info["peak_rss_mb"] = _peak_rss_mb()
     info["process_cpu_s"] = _cpu_s()   # this process: the client and, with a LocalCluster, the scheduler
     report = SweepReport(out, sweep, computed=counts["computed"], reused=reused, info=info)
-    write_report(report, read_table(out))
+    rows = read_table(out)
+    write_report(report, rows)
+    if docs is not None:
+        wanted = {r.run_id for r in sweep.runs}
+        report.info["docs_written"] = [str(p) for p in write_block(
+            docs, block, error_table([r for r in rows if r["run_id"] in wanted], sweep.controllers))]
     return report
 
 

@@ -6,7 +6,9 @@ measures is typed by hand: each sits in README.md or docs/*.md between two marke
     <!-- hydroarc:NAME end -->
 
 and ``COMMAND --docs`` rewrites what is between them in every file that has them (nothing else of the
-file changes). ``study-table`` is written by ``hydroarc study --docs`` (:func:`study_table`).
+file changes): ``study-table`` by ``hydroarc study --docs`` (:func:`study_table`), ``compare-table`` by
+``hydroarc compare --docs`` (:func:`compare_table`), ``sweep-<sweep file stem>`` by ``hydroarc sweep FILE
+--docs`` (:func:`~hydroarc_mj.reports.sweep_report.error_table`).
 """
 
 from __future__ import annotations
@@ -16,15 +18,15 @@ import re
 from pathlib import Path
 
 from hydroarc_mj.control import registry
-from hydroarc_mj.run.result import ERROR_KEY, TV_KEY
+from hydroarc_mj.run.result import ERROR_KEY, TV_KEY, geometric_mean
 
 #: the paper cases as the tables name them
 CASE_LABELS = {"no_load": "1 no load", "load": "2 load 30 kg", "noise": "3 sensor noise"}
 
 
 def marker_pattern(name: str) -> re.Pattern:
-    return re.compile(rf"(<!-- hydroarc:{re.escape(name)} begin[^\n]*-->\n)(.*?)(<!-- hydroarc:{re.escape(name)} end -->)",
-                      re.S)
+    name = re.escape(name)
+    return re.compile(rf"(<!-- hydroarc:{name} begin[^\n]*-->\n)(.*?)(<!-- hydroarc:{name} end -->)", re.S)
 
 
 def read_block(text: str, name: str) -> str | None:
@@ -43,6 +45,13 @@ def doc_files(root: Path) -> list[Path]:
     """README.md and docs/*.md under ``root``."""
     root = Path(root)
     return [p for p in [root / "README.md", *sorted((root / "docs").glob("*.md"))] if p.is_file()]
+
+
+def check_block(root: Path, name: str) -> None:
+    """A ValueError, before anything runs, when no documentation file under ``root`` has block ``name``."""
+    if not any(read_block(p.read_text(), name) is not None for p in doc_files(root)):
+        raise ValueError(f"--docs {root}: neither README.md nor docs/*.md there has the markers of block {name!r} "
+                         f"('<!-- hydroarc:{name} begin -->' ... '<!-- hydroarc:{name} end -->')")
 
 
 def write_block(root: Path, name: str, content: str) -> list[Path]:
@@ -84,6 +93,46 @@ def study_table(metrics_by_gain_set: dict) -> str:
             t, p = by_ctrl[ctrl], paper[case][ctrl]
             lines.append(f"| {CASE_LABELS.get(case, case) if i == 0 else ''} | {_label(ctrl)} | {_mrad(t[ERROR_KEY])} "
                          f"| {_mrad(t['rms_e'])} | {_mrad(p[ERROR_KEY])} | {_mrad(p['rms_e'])} | {_tv(t)} / {_tv(p)} |")
+    return "\n".join(lines) + "\n"
+
+
+def _errors(m: dict) -> list:
+    if m.get("failed") or m.get("diverged"):
+        return [math.nan] * 3
+    return list(m.get(ERROR_KEY) or [math.nan] * 3)
+
+
+def compare_table(rows: list, baseline: str) -> str:
+    """The comparison's matrix: per controller and gain set, the geometric mean over the joints of max|e|
+    after 0.5 s [mrad] on every scenario, with its ratio to the tuned ``baseline``'s in brackets; bold
+    where a tuned controller does not beat the tuned baseline.
+
+    ``rows``: the comparison's rows (dicts with scenario, split, controller, gain_set and metrics)."""
+    by = {(r["scenario"], r["controller"], r["gain_set"]): r["metrics"] for r in rows}
+    scen = list(dict.fromkeys(r["scenario"] for r in rows))
+    split = {r["scenario"]: r["split"] for r in rows}
+    lines = ["| controller | gains | " + " | ".join(f"`{s}` ({split[s]})" for s in scen) + " |",
+             "|---|---|" + "---|" * len(scen)]
+    for c in dict.fromkeys(r["controller"] for r in rows):
+        for gs in dict.fromkeys(r["gain_set"] for r in rows):
+            cells = []
+            for s in scen:
+                m = by.get((s, c, gs))
+                if m is None:
+                    cells.append("")
+                    continue
+                geo = geometric_mean(_errors(m))
+                if not math.isfinite(geo):
+                    cells.append("n/a")   # diverged or failed: no error to compare
+                    continue
+                if (c, gs) == (baseline, "tuned"):
+                    cells.append(f"{1e3 * geo:.3g}")
+                    continue
+                base = by.get((s, baseline, "tuned"))
+                ratio = geo / geometric_mean(_errors(base)) if base is not None else math.nan
+                cell = f"{1e3 * geo:.3g} ({ratio:.2g}x)" if math.isfinite(ratio) else f"{1e3 * geo:.3g}"
+                cells.append(f"**{cell}**" if gs == "tuned" and not ratio < 1 else cell)
+            lines.append(f"| {c} | {gs} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -23,6 +23,8 @@ from matplotlib.ticker import FuncFormatter  # noqa: E402
 from hydroarc_mj.arm.params import JOINT_NAMES  # noqa: E402
 from hydroarc_mj.run.result import ERROR_KEY, SETTLE_TIME  # noqa: E402
 
+STOPPED = ("diverged", "invalid_command")   # statuses of a run that stopped early without raising
+
 NOT_PLOTTED = ("sample", "seed")   # bookkeeping inputs, not physical ones
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray")
 FIG_DPI = 90
@@ -154,6 +156,24 @@ def _pct(values, q):
     return float(np.percentile(values, q)) if len(values) else math.nan
 
 
+def error_table(rows, controllers) -> str:
+    """Per controller: runs ok, median and 90th percentile per joint, the worst run, the share within
+    WITHIN_MRAD, diverged and failed runs (Markdown; what ``hydroarc sweep --docs`` writes)."""
+    ok = _ok(rows)
+    lines = ["| controller | runs ok | median (swing, boom, stick) | 90th percentile | worst run (largest joint) "
+             f"| within {WITHIN_MRAD:g} mrad | diverged | failed |", "|---|---|---|---|---|---|---|---|"]
+    for ctrl in controllers:
+        mine = [r for r in ok if r["controller"] == ctrl]
+        per = {j: [1e3 * r[f"{ERROR_KEY}_{j}"] for r in mine] for j in JOINT_NAMES}
+        bad = [r for r in rows if r["controller"] == ctrl]
+        lines.append(f"| {ctrl} | {len(mine)} | " + ", ".join(f"{_pct(per[j], 50):.3g}" for j in JOINT_NAMES) + " | "
+                     + ", ".join(f"{_pct(per[j], 90):.3g}" for j in JOINT_NAMES) + " | "
+                     + (f"{1e3 * max(r[ERROR_KEY] for r in mine):.3g}" if mine else "-") + " | "
+                     + (f"{100 * within_share(mine, len(bad)):.1f} %" if bad else "-") + " | "
+                     + f"{sum(r['status'] in STOPPED for r in bad)} | {sum(r['status'] == 'error' for r in bad)} |")
+    return "\n".join(lines) + "\n"
+
+
 def summary_markdown(rows, report, figures, foreign: int) -> str:
     sweep, info = report.sweep, report.info
     ok = _ok(rows)
@@ -170,18 +190,7 @@ def summary_markdown(rows, report, figures, foreign: int) -> str:
     if foreign:
         md += [f"The table also holds {foreign} runs that are not part of this sweep (an earlier sweep into this "
                "folder); they are kept, and left out here.", ""]
-    md += [f"## Tracking error: max\\|e\\| after {SETTLE_TIME:g} s [mrad]", "",
-           "| controller | runs ok | median (swing, boom, stick) | 90th percentile | worst run (largest joint) "
-           f"| within {WITHIN_MRAD:g} mrad | diverged | failed |", "|---|---|---|---|---|---|---|---|"]
-    for ctrl in sweep.controllers:
-        mine = [r for r in ok if r["controller"] == ctrl]
-        per = {j: [1e3 * r[f"{ERROR_KEY}_{j}"] for r in mine] for j in JOINT_NAMES}
-        bad = [r for r in rows if r["controller"] == ctrl]
-        md.append(f"| {ctrl} | {len(mine)} | " + ", ".join(f"{_pct(per[j], 50):.3g}" for j in JOINT_NAMES) + " | "
-                  + ", ".join(f"{_pct(per[j], 90):.3g}" for j in JOINT_NAMES) + " | "
-                  + (f"{1e3 * max(r[ERROR_KEY] for r in mine):.3g}" if mine else "-") + " | "
-                  + (f"{100 * within_share(mine, len(bad)):.1f} %" if bad else "-") + " | "
-                  + f"{sum(r['status'] == 'diverged' for r in bad)} | {sum(r['status'] == 'error' for r in bad)} |")
+    md += [f"## Tracking error: max\\|e\\| after {SETTLE_TIME:g} s [mrad]", "", error_table(rows, sweep.controllers)]
     plotted = [c for c in inputs if c not in NOT_PLOTTED]
     worst = sorted(ok, key=lambda r: -r[ERROR_KEY])[:5]
     if worst:
@@ -243,7 +252,7 @@ def write_report(report, everything: list[dict]) -> None:
     wanted = {r.run_id for r in report.sweep.runs}
     rows = [r for r in everything if r["run_id"] in wanted]
     report.failed = sum(r["status"] == "error" for r in rows)
-    report.diverged = sum(r["status"] == "diverged" for r in rows)
+    report.diverged = sum(r["status"] in STOPPED for r in rows)
     figures = [p for p in (error_vs_inputs(rows, report.sweep, report.out / "error_vs_inputs.png"),
                            error_box(rows, report.sweep, report.out / "error_box.png")) if p is not None]
     report.figures = figures

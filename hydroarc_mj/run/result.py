@@ -25,8 +25,8 @@ def geometric_mean(values, floor: float = 1e-12) -> float:
     """exp(mean(log v)) with v floored at ``floor`` (an error of 0 counts as ``floor``); NaN for no values
     or a non-finite one. The one geometric mean of the findings, tuning and the comparison.
 
-    >>> geometric_mean([1e-3, 1e-1])
-    0.01
+    >>> round(geometric_mean([1e-3, 1e-1]), 12), round(geometric_mean([0.0, 1.0]), 18), geometric_mean([])
+    (0.01, 1e-06, nan)
     """
     v = np.asarray(values, float)
     if not v.size or not np.all(np.isfinite(v)):

@@ -57,13 +57,13 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator, model_validator
 
-from hydroarc_mj.arm.model import DEFAULT_TIMESTEP, MAX_PAYLOAD
+from hydroarc_mj.arm.assets import DEFAULT_TIMESTEP, MAX_TIMESTEP
+from hydroarc_mj.arm.model import MAX_PAYLOAD
 from hydroarc_mj.arm.params import ArmParams, default_params, field_names
 from hydroarc_mj.control import registry
 from hydroarc_mj.run.motion import ReferenceMotion
 from hydroarc_mj.run.simulate import CONTROL_DT, substeps
 
-MAX_TIMESTEP = 0.01   # [s] the plant steps build_model accepts: (0, MAX_TIMESTEP]
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]{0,99}$")
 
 

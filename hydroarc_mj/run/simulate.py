@@ -4,7 +4,7 @@
 benchmarks, the regression references, open-loop command runs (:class:`~hydroarc_mj.control.controller.OpenLoop`)
 and the scipy cross-check all go through it. The plant is anything with the small interface of
 :class:`Plant`: the MuJoCo arm (:class:`~hydroarc_mj.arm.plant.HydraulicArm`) or the scipy reference arm
-(:class:`~hydroarc_mj.verify.scipy_peer.ReferencePlant`).
+(:class:`~hydroarc_mj.verify.scipy_peer.ScipyPlant`).
 
 Each sample the loop reads the plant (joint angles and velocities from the MuJoCo sensors, chamber
 pressures from the actuator activations), adds the seeded measurement noise to what the controller

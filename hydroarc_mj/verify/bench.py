@@ -23,7 +23,7 @@ What is timed:
 * batches: independent full runs (every controller on two cases) through
   :func:`~hydroarc_mj.experiments.executor.run_scenarios` on one thread and on two;
 * the peers, closed loop, same controller at 1 kHz, same plant step where they have one: the scipy ODE
-  (:class:`hydroarc_mj.verify.scipy_peer.ReferencePlant`, ``solve_ivp`` from sample to sample, RK45 and LSODA,
+  (:class:`hydroarc_mj.verify.scipy_peer.ScipyPlant`, ``solve_ivp`` from sample to sample, RK45 and LSODA,
   rtol 1e-6) and EXUDYN (:mod:`hydroarc_mj.verify.exudyn_peer`, its ``HydraulicActuatorSimple`` on the same arm;
   skipped, saying so, where exudyn is not installed);
 * cold start: a fresh subprocess from interpreter launch to its run's result with numba's on-disk cache
@@ -352,12 +352,12 @@ def peer_closed_loop(controller: str, method: str, duration: float | None) -> di
     from hydroarc_mj.control.controller import nominal_model
     from hydroarc_mj.run.cases import get_case
     from hydroarc_mj.run.simulate import CONTROL_DT, simulate
-    from hydroarc_mj.verify.scipy_peer import ReferencePlant
+    from hydroarc_mj.verify.scipy_peer import ScipyPlant
 
     case = get_case(CASE)
     reference = case.reference_motion()
     duration = reference.duration if duration is None else duration
-    plant = ReferencePlant(case.plant_params(), case.plant.payload, method=method, rtol=PEER_RTOL)
+    plant = ScipyPlant(case.plant_params(), case.plant.payload, method=method, rtol=PEER_RTOL)
     make = lambda: registry.make_controller(controller, nominal_model(case.nominal_params()), CONTROL_DT)
     simulate(plant, make(), reference, duration=2 * CONTROL_DT)  # compile outside the timing
     plant.nfev = 0
@@ -441,7 +441,8 @@ def main(argv=None) -> int:
     b = batch_scaling(controllers, repeats)
     speedup = b["speedup"]
     print(f"\nbatch: {b['runs']} independent full runs ({', '.join(BATCH_CASES)} x every controller, "
-          f"{b['simulated_s']:.1f} simulated s) through the executor's threads, {b['cores']} cores available; {load_average()}")
+          f"{b['simulated_s']:.1f} simulated s) through the executor's threads, {b['cores']} cores available; "
+          f"{load_average()}")
     print(f"  1 thread  {b['one']:.2f} s wall, {b['cpu_one']:.2f} s CPU ({b['cpu_one'] / b['one']:.2f} cores busy): "
           f"{b['simulated_s'] / b['one']:.0f}x real time")
     print(f"  2 threads {b['two']:.2f} s wall, {b['cpu_two']:.2f} s CPU ({b['cpu_two'] / b['two']:.2f} cores busy): "

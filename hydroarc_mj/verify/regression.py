@@ -1,4 +1,4 @@
-"""The regression reference runs: made on purpose (``scripts/make_reference_run.py``), compared by the tests.
+"""The regression reference runs: made on purpose (``scripts/make_regression_runs.py``), compared by the tests.
 
 Two kinds of run, both through the one closed loop (:func:`hydroarc_mj.run.simulate.simulate`):
 

@@ -296,7 +296,7 @@ def plant_open_loop(arm, q0, command, t_eval, joint_torque=(0.0, 0.0, 0.0)) -> R
                              int(k_eval[-1]), run.V_cav[k_eval], spool)
 
 
-class ReferencePlant:
+class ScipyPlant:
     """The scipy ODE as a plant of the closed loop (:class:`~hydroarc_mj.run.simulate.Plant`): the peer a
     user would write without MuJoCo. Each ``step(u, n)`` integrates the ODE over n plant steps with u
     held, by ``solve_ivp`` (no end stops: see the module docstring; no valve delay: the held command
@@ -308,7 +308,7 @@ class ReferencePlant:
 
         self.ode = ReferenceArm(params, payload)
         if self.ode.delay > 0:
-            raise ValueError(f"ReferencePlant: valve_delay = {self.ode.delay} s is not supported by the scipy peer "
+            raise ValueError(f"ScipyPlant: valve_delay = {self.ode.delay} s is not supported by the scipy peer "
                              "plant (ReferenceArm.simulate integrates a delayed command)")
         self.params, self.payload = self.ode.params, self.ode.payload
         self.timestep = DEFAULT_TIMESTEP if timestep is None else float(timestep)

@@ -3,7 +3,7 @@
 Adaptation that drifts under noise is a known failure of adaptive control. The claim checked here, with
 the tuned gains: the last cycle's max|e| (each cycle's rest, out, dwell and back, the first rest left out)
 stays within GROWTH x the first cycle's on every joint, and with a 30 kg payload it holds there too.
-Measured last / first (README, "Long runs"):
+Measured last / first (docs/controllers.md, "Long runs"):
 
 * observer-based ARC (its m_L from the least-squares estimator): 0.70, 1.03, 0.83; with 30 kg 0.64,
   0.93, 0.90. With the paper's gains and tracking-error law for m_L (``payload_estimator="gradient"``):

@@ -2,8 +2,8 @@
 
 Every bound is 1.4x a value measured with the paper gains, or with the tuned gains for the tuned runs (plant
 step 0.125 ms, controller 1 kHz), from the one table in ``tests/measured_bounds.py``. Where a finding of the
-paper does not reproduce, the test asserts what was measured (README, "Findings"), so that a change either
-way is noticed.
+paper does not reproduce, the test asserts what was measured (docs/results.md, "The paper's findings"), so that a
+change either way is noticed.
 """
 
 import numpy as np
@@ -78,7 +78,7 @@ def test_every_run_commands_in_range_and_estimates_in_bounds(study_runs):
 def test_case1_coordinated_vs_independent(findings):
     """Paper: about 10x smaller error than the independent ARC. Measured factors (independent / coordinated,
     swing, boom, stick): observer (2.6, 3.4, 5.1), overparam (1.8, 4.5, 4.6): smaller on the coupled boom and
-    stick joints, not 5x on every joint (not reproduced; README explains)."""
+    stick joints, not 5x on every joint (not reproduced; docs/results.md explains)."""
     for ctrl, lo in (("observer", (1.9, 2.4, 3.6)), ("overparam", (1.3, 3.2, 3.3))):
         f = findings[f"no_load:{ctrl}_vs_independent"]
         factors = np.array(list(f["measured"][f"factor_independent_over_{ctrl}"].values()))

@@ -19,7 +19,12 @@ def assert_same_run(a: RunResult, b: RunResult) -> None:
         x, y = getattr(a, name), getattr(b, name)
         assert x.shape == y.shape, (name, x.shape, y.shape)
         assert np.array_equal(x, y, equal_nan=True), name
-    assert a.diverged == b.diverged and a.failure == b.failure
+    assert (a.failure is None) == (b.failure is None)
+    if a.failure is not None:
+        fa, fb = a.failure, b.failure
+        assert (fa.kind, fa.error_type, fa.t) == (fb.kind, fb.error_type, fb.t)
+        if a.failure.kind != "error":   # an error's message may name what that process has registered
+            assert a.diverged == b.diverged and a.failure == b.failure
 
 
 @pytest.fixture(scope="module")

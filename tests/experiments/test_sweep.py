@@ -25,13 +25,14 @@ from hydroarc_mj.experiments.sweep import (
     JOURNAL,
     TABLE,
     RunTable,
+    SweepRefused,
     load_sweep,
     read_table,
     run_sweep,
     sweep_from_dict,
     table_schema,
 )
-from hydroarc_mj.experiments.sweep import run_task as _run_task
+from hydroarc_mj.experiments.sweep import run_task as real_run_task
 from hydroarc_mj.run.result import ERROR_KEY
 from hydroarc_mj.run.scenario import ScenarioError
 
@@ -213,7 +214,7 @@ def test_resolved_sweep_reruns_to_nothing_and_resume_recomputes_only_what_is_mis
     out = serial.out
     ran = []   # the runs actually computed (not merely the rows the table accepted)
     monkeypatch.setattr(sweep_module, "run_task", lambda task: ran.append(task[0].scenario.plant.payload)
-                        or _run_task(task))
+                        or real_run_task(task))
     again = run_sweep(out / "sweep.toml", out, serial=True, progress=False)
     assert again.computed == 0 and again.reused == 12 and ran == []
     # delete 4 rows: only those are run again
@@ -421,3 +422,21 @@ def test_robustness_study_pins_the_belief_and_writes_the_tuned_gains_into_each_r
     assert len(betas) == 10   # 10 draws in the first 50 runs (5 controllers each)
     with pytest.raises(ScenarioError, match="believe_base: 'nope' is not an arm parameter"):
         sweep_from_dict({"base": {"controller": {"name": "pid"}}, "believe_base": ["nope"]})
+
+
+def test_a_sweep_writes_its_error_table_into_the_docs_and_refuses_docs_without_markers(small_sweep, tmp_path):
+    path, _, serial = small_sweep
+    root = tmp_path / "checkout"
+    (root / "docs").mkdir(parents=True)
+    name = f"sweep-{path.stem}"
+    block = f"<!-- hydroarc:{name} begin -->\nold\n<!-- hydroarc:{name} end -->\n"
+    (root / "docs" / "page.md").write_text("before\n" + block)
+    again = run_sweep(path, serial.out, serial=True, progress=False, docs=root)   # computes nothing: all in the table
+    assert again.computed == 0 and again.info["docs_written"] == [str(root / "docs" / "page.md")]
+    text = (root / "docs" / "page.md").read_text()
+    table = text.split("-->\n", 1)[1].split("<!--", 1)[0]
+    assert table == (serial.out / "summary.md").read_text().split("mrad]\n\n", 1)[1].split("\n\n", 1)[0] + "\n"
+    assert table.count("\n") == 4 and "| observer | 6 |" in table and "| pid | 6 |" in table
+    with pytest.raises(SweepRefused, match=f"has the markers of block '{name}'"):
+        run_sweep(path, tmp_path / "elsewhere", serial=True, progress=False, docs=tmp_path)
+    assert not (tmp_path / "elsewhere").exists()

@@ -7,7 +7,15 @@ from pathlib import Path
 
 import pytest
 
-from hydroarc_mj.reports.docs_tables import doc_files, read_block, replace_block, study_table, write_block
+from hydroarc_mj.reports.docs_tables import (
+    compare_table,
+    doc_files,
+    read_block,
+    replace_block,
+    study_table,
+    write_block,
+)
+from hydroarc_mj.run.result import ERROR_KEY
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -25,6 +33,21 @@ def test_a_block_is_replaced_between_its_markers_and_nothing_else_changes(tmp_pa
     assert (tmp_path / "docs" / "a.md").read_text() == "no markers here\n"
     with pytest.raises(ValueError, match="has the markers of block 'nope'"):
         write_block(tmp_path, "nope", "x")
+
+
+def test_the_comparison_matrix_gives_ratios_to_the_tuned_baseline_and_marks_who_does_not_beat_it():
+    def row(scenario, controller, gain_set, errors, **more):
+        return dict(scenario=scenario, split="training", controller=controller, gain_set=gain_set,
+                    metrics={ERROR_KEY: errors, "diverged": None, **more})
+
+    rows = [row("a", "base", "tuned", [1e-3, 1e-3, 1e-3]), row("a", "arc", "tuned", [2e-3, 2e-3, 2e-3]),
+            row("a", "arc", "paper", [5e-4, 5e-4, 5e-4]), row("b", "base", "tuned", [1e-3, 4e-3, 2e-3]),
+            row("b", "arc", "tuned", [1e-4, 4e-4, 2e-4]), row("b", "arc", "paper", [1e-3, 1e-3, 1e-3], diverged="x")]
+    table = compare_table(rows, "base").splitlines()
+    assert table[0] == "| controller | gains | `a` (training) | `b` (training) |"
+    assert table[2] == "| base | tuned | 1 | 2 |"          # geometric means [mrad]: 1 and (1 * 4 * 2)^(1/3)
+    assert table[4] == "| arc | tuned | **2 (2x)** | 0.2 (0.1x) |"   # bold: a tuned controller not beating it
+    assert table[5] == "| arc | paper | 0.5 (0.5x) | n/a |"    # a diverged run has no error
 
 
 def test_the_study_table_is_in_the_readme_and_the_results_page():

@@ -89,9 +89,9 @@ def test_a_python_controller_runs_in_the_python_loop():
 
 
 def test_the_scipy_plant_runs_in_the_python_loop(params):
-    from hydroarc_mj.verify.scipy_peer import ReferencePlant
+    from hydroarc_mj.verify.scipy_peer import ScipyPlant
 
-    plant = ReferencePlant(params, 0.0)
+    plant = ScipyPlant(params, 0.0)
     ctrl = registry.make_controller("pid", nominal_model(), CONTROL_DT)
     r = simulate(plant, ctrl, ReferenceMotion(), duration=0.01)
     assert r.t.size == 11

@@ -1,5 +1,5 @@
-"""Fresh runs against the saved reference runs (tests/verify/data/reference_runs.npz, written by
-scripts/make_reference_run.py; regenerate it there, on purpose, when a change is meant to move the
+"""Fresh runs against the saved reference runs (tests/verify/data/regression_runs.npz, written by
+scripts/make_regression_runs.py; regenerate it there, on purpose, when a change is meant to move the
 numbers).
 
 Tolerances, from measurements (perturbing beta_e by 1e-13 relative, a round-off sized change, and
@@ -27,9 +27,9 @@ import numpy as np
 import pytest
 
 from hydroarc_mj.control import registry
-from hydroarc_mj.verify import regression as ref_runs
+from hydroarc_mj.verify import regression
 
-REFERENCE_FILE = Path(__file__).resolve().parent / "data" / "reference_runs.npz"
+REGRESSION_FILE = Path(__file__).resolve().parent / "data" / "regression_runs.npz"
 CONTROLLERS = registry.builtin_names()
 # the plant runs' saved times are the plant's accumulated clock (d.time); the loop logs the sample times
 # k h, which differ from it by round-off only
@@ -42,7 +42,7 @@ OVERPARAM_T_MAX = 0.75  # [s]
 
 @pytest.fixture(scope="module")
 def reference():
-    return ref_runs.load(REFERENCE_FILE)
+    return regression.load(REGRESSION_FILE)
 
 
 def deviation(new: dict, ref: dict, t_max: float = np.inf, value_weight: float = 0.0) -> dict:
@@ -67,19 +67,19 @@ def check(dev: dict, tol: float, what: str) -> None:
 
 
 def test_reference_file_is_small_and_complete(reference):
-    assert REFERENCE_FILE.stat().st_size < 1 << 20
-    runs = {f"plant/{p:g}" for p in ref_runs.PLANT_PAYLOADS} | {f"closed/{c}" for c in CONTROLLERS}
+    assert REGRESSION_FILE.stat().st_size < 1 << 20
+    runs = {f"plant/{p:g}" for p in regression.PLANT_PAYLOADS} | {f"closed/{c}" for c in CONTROLLERS}
     assert runs <= set(reference)
     from hydroarc_mj.arm.model import build_model
 
     assert float(reference["_meta"]["timestep"]) == build_model().opt.timestep, \
-        "the plant step changed: regenerate the reference (scripts/make_reference_run.py)"
+        "the plant step changed: regenerate the reference (scripts/make_regression_runs.py)"
 
 
-@pytest.mark.parametrize("payload", ref_runs.PLANT_PAYLOADS)
+@pytest.mark.parametrize("payload", regression.PLANT_PAYLOADS)
 def test_plant_matches_reference(reference, payload):
     ref = reference[f"plant/{payload:g}"]
-    new = ref_runs.plant_run(payload)
+    new = regression.plant_run(payload)
     np.testing.assert_allclose(new["t"], ref["t"], rtol=0, atol=TIME_ATOL)
     new["t"] = ref["t"]
     check(deviation(new, ref, value_weight=1.0), PLANT_RTOL, f"plant, payload {payload} kg")
@@ -88,7 +88,7 @@ def test_plant_matches_reference(reference, payload):
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_closed_loop_matches_reference(reference, controller):
     ref = reference[f"closed/{controller}"]
-    new = ref_runs.closed_run(controller)
+    new = regression.closed_run(controller)
     np.testing.assert_array_equal(new["t"], ref["t"])
     t_max = OVERPARAM_T_MAX if controller == "overparam" else np.inf
     check(deviation(new, ref, t_max=t_max), CLOSED_RTOL, f"{controller} closed loop")
@@ -97,10 +97,10 @@ def test_closed_loop_matches_reference(reference, controller):
 def test_tolerances_catch_a_one_percent_flow_gain_change(reference, params):
     """The comparison is sharp enough: kq1 * 1.01 fails it by orders of magnitude."""
     changed = params.replace(kq1=np.asarray(params.kq1) * 1.01)
-    plant = deviation(ref_runs.plant_run(0.0, changed), reference["plant/0"], value_weight=1.0)
+    plant = deviation(regression.plant_run(0.0, changed), reference["plant/0"], value_weight=1.0)
     assert max(plant.values()) > 1e3 * PLANT_RTOL, plant
-    closed = deviation(ref_runs.closed_run("pid", changed), reference["closed/pid"])
+    closed = deviation(regression.closed_run("pid", changed), reference["closed/pid"])
     assert max(closed.values()) > 1e3 * CLOSED_RTOL, closed
-    early = deviation(ref_runs.closed_run("overparam", changed), reference["closed/overparam"],
+    early = deviation(regression.closed_run("overparam", changed), reference["closed/overparam"],
                       t_max=OVERPARAM_T_MAX)
     assert max(early.values()) > 1e2 * CLOSED_RTOL, early

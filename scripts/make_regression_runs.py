@@ -1,11 +1,11 @@
 #!/usr/bin/env python
-"""Save the regression reference runs to tests/verify/data/reference_runs.npz (hydroarc_mj.verify.regression).
+"""Save the regression reference runs to tests/verify/data/regression_runs.npz (hydroarc_mj.verify.regression).
 
 Regenerate only on purpose, when a change to the plant or a controller is meant to change the
 numbers; tests/verify/test_regression.py compares fresh runs with this file.
 
-    python scripts/make_reference_run.py [--out tests/verify/data/reference_runs.npz]
-    python scripts/make_reference_run.py --only closed/observer   # remake one run, keep the rest bit for bit
+    python scripts/make_regression_runs.py [--out tests/verify/data/regression_runs.npz]
+    python scripts/make_regression_runs.py --only closed/observer   # remake one run, keep the rest bit for bit
 """
 
 import argparse
@@ -13,10 +13,10 @@ import subprocess
 from pathlib import Path
 
 from hydroarc_mj.control import registry
-from hydroarc_mj.verify import regression as reference_runs
+from hydroarc_mj.verify import regression
 
 ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_OUT = ROOT / "tests" / "verify" / "data" / "reference_runs.npz"
+DEFAULT_OUT = ROOT / "tests" / "verify" / "data" / "regression_runs.npz"
 
 
 def git_revision() -> str:
@@ -38,7 +38,7 @@ if __name__ == "__main__":
                     help="remake only these runs (closed/<controller>, plant/<payload>) in the existing file")
     args = ap.parse_args()
     if args.only:
-        flat = reference_runs.update(args.out, args.only, git_revision())
+        flat = regression.update(args.out, args.only, git_revision())
     else:
-        flat = reference_runs.save(args.out, args.controllers, git_revision())
+        flat = regression.save(args.out, args.controllers, git_revision())
     print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.0f} KiB, {len(flat)} arrays)")
