@@ -1,21 +1,24 @@
-"""The arm's hydraulic parameters (one source of truth: ``arm_params.toml``).
+"""The arm's hydraulic parameters (one source of truth: the machine's hydraulics file, ``mjcf/arm.toml``).
 
 Rigid-body numbers (and the cylinders' viscous friction, MuJoCo's tendon damping) come from
-``mjcf/arm.xml``; everything hydraulic comes from the TOML file beside this module. :class:`ArmParams`
-is the validated, immutable view of those numbers that the plant, the analytic model and the
-controllers' nominal models are all built from.
+``mjcf/arm.xml``; everything hydraulic comes from the TOML file with the same stem beside it
+(:mod:`hydroarc_mj.arm.hydraulics_file`: tables keyed by actuator name). :class:`ArmParams` is the
+validated, immutable view of those numbers that the plant, the analytic model and the controllers'
+nominal models are all built from.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
-PARAM_FILE = Path(__file__).with_name("arm_params.toml")
+from hydroarc_mj.arm.assets import ARM_XML
+from hydroarc_mj.arm.hydraulics_file import FIELDS, cylinder_actuators, hydraulics_file, located, read_hydraulics
+
+PARAM_FILE = hydraulics_file(ARM_XML)   # mjcf/arm.toml
 N_JOINTS = 3
 JOINT_NAMES = ("swing", "boom", "stick")
 
@@ -179,19 +182,24 @@ class ArmParams:
 
     @classmethod
     def from_file(cls, path: str | Path = PARAM_FILE, **overrides) -> ArmParams:
-        """Read the parameter file; keyword arguments override single fields."""
-        with open(path, "rb") as f:
-            raw = tomllib.load(f)
-        flat = {}
-        for section in raw.values():
-            flat.update(section)
-        _check_names(flat, f"{path}: unknown parameter(s)")
+        """Read a machine's hydraulics file (:mod:`~hydroarc_mj.arm.hydraulics_file`; its cylinder
+        actuators are those of the MJCF with the same stem beside it, else of the paper arm's);
+        keyword arguments override single fields."""
+        path = Path(path)
+        mjcf = path.with_suffix(".xml")
+        flat = read_hydraulics(path, cylinder_actuators(mjcf if mjcf.is_file() else ARM_XML))
         _check_names(overrides, "ArmParams.from_file: unknown parameter(s)")
         flat.update(overrides)
         missing = sorted(set(required_field_names()) - set(flat))
         if missing:
-            raise ValueError(f"{path}: missing parameter(s) {missing}")
-        return cls(**flat)
+            raise ValueError(f"{path.name}: missing field(s) "
+                             f"{[f'{FIELDS[n].section}.{n}' if n in FIELDS else n for n in missing]}")
+        try:
+            return cls(**flat)
+        except ValueError as exc:
+            if overrides:
+                raise
+            raise located(exc, path) from None
 
     def replace(self, **changes) -> ArmParams:
         """A copy with some fields changed (validated again)."""

@@ -90,7 +90,7 @@ def test_unknown_key_in_file(tmp_path):
     text = PARAM_FILE.read_text() + "\n[extra]\nbogus = 1.0\n"
     f = tmp_path / "p.toml"
     f.write_text(text)
-    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['bogus'\]"):
+    with pytest.raises(ValueError, match=r"p.toml: extra: unknown table; the tables are \['cylinders', 'fluid'"):
         ArmParams.from_file(f)
 
 
@@ -109,7 +109,7 @@ def test_unknown_override_names_the_field(params):
 def test_missing_key_in_file(tmp_path):
     f = tmp_path / "p.toml"
     f.write_text("\n".join(line for line in PARAM_FILE.read_text().splitlines() if not line.startswith("Ps ")))
-    with pytest.raises(ValueError, match=r"missing parameter\(s\) \['Ps'\]"):
+    with pytest.raises(ValueError, match=r"p.toml: missing field\(s\) \['supply.Ps'\]"):
         ArmParams.from_file(f)
 
 
@@ -129,10 +129,10 @@ def test_plant_effects_default_off(params):
 
 
 def test_file_without_the_effect_fields_still_loads(tmp_path):
-    """Older parameter files (no [plant_effects] section) load with every effect off."""
+    """A hydraulics file without a [plant_effects] table loads with every effect off."""
     text = PARAM_FILE.read_text()
     f = tmp_path / "p.toml"
-    f.write_text(text[:text.index("[plant_effects]")])
+    f.write_text(text[:text.index("[plant_effects]")] + text[text.index("[cylinders."):])
     p = ArmParams.from_file(f)
     assert p.valve_bandwidth_hz == 0.0 and p.relief_gain == 1e-9
 
