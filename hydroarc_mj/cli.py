@@ -9,6 +9,7 @@
     hydroarc bench --quick
     hydroarc crosscheck                                 # MuJoCo plant vs the scipy ODE, shrinking steps
     hydroarc convergence                                # study metrics when the plant step is halved
+    hydroarc check-machine mjcf/arm.xml                 # a machine's strokes, volumes, holding pressures, model
     hydroarc render --png docs/arm.png                  # the arm from MuJoCo's offscreen renderer
     hydroarc screenshot RUN.rrd --out docs/replay.png   # a recording in Rerun's web viewer
 
@@ -542,6 +543,35 @@ def _compare(args) -> int:
     return EXIT_RUN_FAILED if failed else EXIT_OK
 
 
+# ------------------------------------------------------------------------------------------- check-machine
+def _add_check_machine(sub) -> None:
+    p = sub.add_parser("check-machine", help="compile a machine and check its strokes, volumes, holding pressures "
+                                             "and model",
+                       description="Compile a machine (an MJCF and the hydraulics file with its stem beside it) and "
+                                   "check, per actuator, the cylinder's stroke against the joint range, positive "
+                                   "chamber volumes over the stroke and the holding pressures at home within the "
+                                   "supply, and the analytic model against MuJoCo's (hydroarc_mj.verify.machine_check)."
+                                   " Exit 2 on a problem, naming the actuator and the field.")
+    p.add_argument("machine", help="the machine's MJCF file, or the name of a shipped machine (arm)")
+    p.set_defaults(func=_check_machine)
+
+
+def _check_machine(args) -> int:
+    from hydroarc_mj.arm.assets import MJCF_DIR
+    from hydroarc_mj.verify.machine_check import check_machine, report_text
+
+    path = Path(args.machine)
+    if not path.is_file() and (MJCF_DIR / f"{args.machine}.xml").is_file():
+        path = MJCF_DIR / f"{args.machine}.xml"
+    try:
+        report = check_machine(path)
+    except ValueError as exc:   # MachineError, HydraulicsFileError: the machine cannot be built
+        print(f"hydroarc check-machine: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(report_text(report))
+    return EXIT_OK if report.ok else EXIT_BAD_INPUT
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hydroarc", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -553,6 +583,7 @@ def parser() -> argparse.ArgumentParser:
     _add_compare(sub)
     _add_bench(sub)
     _add_checks(sub)
+    _add_check_machine(sub)
     _add_pictures(sub)
     return p
 

@@ -53,9 +53,11 @@ class ModelIds:
         self.sensor_L = np.r_[[sens(f"L_{j}").start for j in JOINT_NAMES]]
         self.sensor_Ld = np.r_[[sens(f"Ld_{j}").start for j in JOINT_NAMES]]
         self.sensor_tip = sens("tip_pos")
-        for arr in (self.joints, self.actuators, self.tendons):
-            if np.any(arr < 0):
-                raise ValueError("MJCF is missing a joint, actuator or tendon hydroarc expects")
+        for kind, names, arr in (("joint", JOINT_NAMES, self.joints), ("actuator", CYLINDER_NAMES, self.actuators),
+                                 ("tendon", CYLINDER_NAMES, self.tendons)):
+            missing = [nm for nm, i in zip(names, arr) if i < 0]
+            if missing:
+                raise ValueError(f"the MJCF has no {kind} {missing[0]!r} (hydroarc expects the {kind}s {list(names)})")
 
 
 def _tendon_lengths(m: mujoco.MjModel, ids: ModelIds, q) -> np.ndarray:
