@@ -60,7 +60,8 @@ class ModelIds:
                 raise ValueError(f"the MJCF has no {kind} {missing[0]!r} (hydroarc expects the {kind}s {list(names)})")
 
 
-def _tendon_lengths(m: mujoco.MjModel, ids: ModelIds, q) -> np.ndarray:
+def tendon_lengths(m: mujoco.MjModel, ids: ModelIds, q) -> np.ndarray:
+    """The cylinders' pin distances [m] at joint angles q (kinematics only)."""
     d = mujoco.MjData(m)
     d.qpos[ids.qpos] = q
     mujoco.mj_kinematics(m, d)
@@ -78,7 +79,7 @@ def retracted_lengths(m: mujoco.MjModel, stroke_margin: float) -> np.ndarray:
     ids = ModelIds(m)
     lo = m.jnt_range[ids.joints, 0]
     hi = m.jnt_range[ids.joints, 1]
-    return np.minimum(_tendon_lengths(m, ids, lo), _tendon_lengths(m, ids, hi)) - stroke_margin
+    return np.minimum(tendon_lengths(m, ids, lo), tendon_lengths(m, ids, hi)) - stroke_margin
 
 
 def arm_spec(params: ArmParams | None = None, xml_path: str | Path = SCENE_XML,

@@ -35,7 +35,7 @@ from hydroarc_mj.arm.assets import HOME_KEY
 from hydroarc_mj.arm.dynamics import ArmDynamics
 from hydroarc_mj.arm.hydraulics import chamber_volumes
 from hydroarc_mj.arm.hydraulics_file import hydraulics_file
-from hydroarc_mj.arm.model import ModelIds, build_model, retracted_lengths, set_payload
+from hydroarc_mj.arm.model import ModelIds, build_model, retracted_lengths, set_payload, tendon_lengths
 from hydroarc_mj.arm.params import JOINT_NAMES, ArmParams
 from hydroarc_mj.arm.plant import holding_pressures
 
@@ -70,15 +70,6 @@ class MachineReport:
     @property
     def ok(self) -> bool:
         return not self.problems
-
-
-def _lengths(m, ids, q) -> np.ndarray:
-    d = mujoco.MjData(m)
-    d.qpos[ids.qpos] = q
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
-    mujoco.mj_tendon(m, d)
-    return d.ten_length[ids.tendons].copy()
 
 
 def _model_error(m, ids, dyn: ArmDynamics, home: np.ndarray) -> float:
@@ -131,7 +122,7 @@ def check_machine(mjcf) -> MachineReport:
     for c, (act, joint) in enumerate(zip(names, JOINT_NAMES)):
         q_lo, q_hi = home.copy(), home.copy()
         q_lo[c], q_hi[c] = lo[c], hi[c]
-        L_lo, L_hi = _lengths(m, ids, q_lo)[c], _lengths(m, ids, q_hi)[c]
+        L_lo, L_hi = tendon_lengths(m, ids, q_lo)[c], tendon_lengths(m, ids, q_hi)[c]
         t = ids.tendons[c]
         stops = tuple(m.tendon_range[t]) if m.tendon_limited[t] else (None, None)
         x_range = (min(L_lo, L_hi) - L0[c], max(L_lo, L_hi) - L0[c])
