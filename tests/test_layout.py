@@ -19,14 +19,16 @@ ROOT = Path(__file__).resolve().parent.parent
 LIBRARY = ROOT / "hydroarc_mj"
 
 
-def imported_modules(path: Path) -> set[str]:
-    """Top-level names of every module a file imports, at any depth (inside functions too)."""
+def imported_modules(path: Path, top: bool = True) -> set[str]:
+    """Every module a file imports, at any depth (inside functions too): top-level names, or (``top`` False)
+    the full dotted names."""
+    cut = (lambda name: name.split(".")[0]) if top else (lambda name: name)
     names = set()
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
+            names |= {cut(a.name) for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module.split(".")[0])
+            names.add(cut(node.module))
     return names
 
 
@@ -64,19 +66,11 @@ def test_each_layer_imports_only_the_layers_below_it(path):
     if len(rel) < 2:
         return   # the package root: cli on top, the public names and the two documented aliases
     own = LAYERS.index(rel[0])
-    for module in {m for m, _ in imported_names(path)} | {n for n in imported_modules_full(path)}:
+    for module in imported_modules(path, top=False):
         parts = module.split(".")
         if parts[0] == "hydroarc_mj" and len(parts) > 1 and parts[1] in LAYERS + ("cli",):
             layer = parts[1]
             assert layer != "cli" and LAYERS.index(layer) <= own, f"{'/'.join(rel)} imports {module}: upward"
-
-
-def imported_modules_full(path: Path) -> set[str]:
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
-        if isinstance(node, ast.Import):
-            names |= {a.name for a in node.names}
-    return names
 
 
 def test_importing_the_package_and_its_help_load_neither_mujoco_nor_numba_nor_a_scenario():

@@ -46,6 +46,7 @@ class Field(NamedTuple):
     low: float | None = None      # allowed range (None: unbounded on that side)
     low_open: bool = False        # the lower bound itself is not allowed
     high: float | None = None
+    high_open: bool = False       # the upper bound itself is not allowed
     kind: type = float
     also: str = ""      # what it must satisfy beside the others (checked by ArmParams)
 
@@ -82,7 +83,7 @@ FIELDS: dict[str, Field] = {
     "leakage_external": Field("plant_effects", "m^3/(s Pa)", True, 0.0),
     "relief_pressure": Field("plant_effects", "Pa", False, 0.0, also="0 (no relief valve) or > Pr"),
     "relief_gain": Field("plant_effects", "m^3/(s Pa)", False, 0.0, True, also="inf: an ideal relief valve"),
-    "air_fraction": Field("plant_effects", "1", False, 0.0, False, 1.0),
+    "air_fraction": Field("plant_effects", "1", False, 0.0, False, 1.0, True),
 }
 SECTIONS = tuple(dict.fromkeys(f.section for f in FIELDS.values()))
 
@@ -92,7 +93,7 @@ def bounds(name: str) -> str:
     f = FIELDS[name]
     unit = f" {f.unit}" if f.unit and f.unit != "1" else ""
     lo = "" if f.low is None else f"{'>' if f.low_open else '>='} {f.low:g}{unit}"
-    hi = "" if f.high is None else f"{'<' if name == 'air_fraction' else '<='} {f.high:g}{unit}"
+    hi = "" if f.high is None else f"{'<' if f.high_open else '<='} {f.high:g}{unit}"
     return " and ".join(s for s in (lo, hi) if s)
 
 
@@ -141,8 +142,7 @@ def _checked(path: Path, where: str, name: str, value):
     if math.isnan(value) or (math.isinf(value) and name != "relief_gain"):
         raise _error(path, where, f"must be a finite number; got {value}")
     too_low = f.low is not None and (value <= f.low if f.low_open else value < f.low)
-    too_high = f.high is not None and not value < f.high if name == "air_fraction" else (
-        f.high is not None and value > f.high)
+    too_high = f.high is not None and (value >= f.high if f.high_open else value > f.high)
     if too_low or too_high:
         raise _error(path, where, f"must be {bounds(name)}; got {value:g}")
     return value

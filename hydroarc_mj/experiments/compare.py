@@ -26,7 +26,7 @@ from hydroarc_mj.experiments.tuning import map_runs
 from hydroarc_mj.reports.docs_tables import check_block, compare_table, write_block
 from hydroarc_mj.reports.summary import strict_json
 from hydroarc_mj.run.cases import CASES, PAPER_CASES
-from hydroarc_mj.run.result import ERROR_KEY, PAYLOAD_KEY, SATURATION_KEY, TV_KEY, geometric_mean
+from hydroarc_mj.run.result import PAYLOAD_KEY, SATURATION_KEY, TV_KEY, geometric_mean, settled_errors
 from hydroarc_mj.run.scenario import Scenario, load_scenario
 
 HELDOUT_DIR = SCENARIO_DIR / "heldout"
@@ -96,10 +96,7 @@ def run_compare(out, controllers=None, gain_sets=None, executor=None, scenarios=
 
 
 def _errors(row) -> list:
-    m = row["metrics"]
-    if m.get("failed") or m.get("diverged"):
-        return [math.nan] * 3
-    return list(m.get(ERROR_KEY, [math.nan] * 3))
+    return settled_errors(row["metrics"])
 
 
 def _status(m: dict) -> str:

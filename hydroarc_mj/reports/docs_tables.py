@@ -18,7 +18,7 @@ import re
 from pathlib import Path
 
 from hydroarc_mj.control import registry
-from hydroarc_mj.run.result import ERROR_KEY, TV_KEY, geometric_mean
+from hydroarc_mj.run.result import ERROR_KEY, TV_KEY, geometric_mean, settled_errors
 
 #: the paper cases as the tables name them
 CASE_LABELS = {"no_load": "1 no load", "load": "2 load 30 kg", "noise": "3 sensor noise"}
@@ -96,12 +96,6 @@ def study_table(metrics_by_gain_set: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _errors(m: dict) -> list:
-    if m.get("failed") or m.get("diverged"):
-        return [math.nan] * 3
-    return list(m.get(ERROR_KEY) or [math.nan] * 3)
-
-
 def compare_table(rows: list, baseline: str) -> str:
     """The comparison's matrix: per controller and gain set, the geometric mean over the joints of max|e|
     after 0.5 s [mrad] on every scenario, with its ratio to the tuned ``baseline``'s in brackets; bold
@@ -121,7 +115,7 @@ def compare_table(rows: list, baseline: str) -> str:
                 if m is None:
                     cells.append("")
                     continue
-                geo = geometric_mean(_errors(m))
+                geo = geometric_mean(settled_errors(m))
                 if not math.isfinite(geo):
                     cells.append("n/a")   # diverged or failed: no error to compare
                     continue
@@ -129,7 +123,7 @@ def compare_table(rows: list, baseline: str) -> str:
                     cells.append(f"{1e3 * geo:.3g}")
                     continue
                 base = by.get((s, baseline, "tuned"))
-                ratio = geo / geometric_mean(_errors(base)) if base is not None else math.nan
+                ratio = geo / geometric_mean(settled_errors(base)) if base is not None else math.nan
                 cell = f"{1e3 * geo:.3g} ({ratio:.2g}x)" if math.isfinite(ratio) else f"{1e3 * geo:.3g}"
                 cells.append(f"**{cell}**" if gs == "tuned" and not ratio < 1 else cell)
             lines.append(f"| {c} | {gs} | " + " | ".join(cells) + " |")

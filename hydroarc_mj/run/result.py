@@ -34,6 +34,13 @@ def geometric_mean(values, floor: float = 1e-12) -> float:
     return float(np.exp(np.mean(np.log(np.maximum(v, floor)))))
 
 
+def settled_errors(metrics: dict) -> list:
+    """max|e| after the settling time per joint of a run's metrics; NaN for a run that failed or diverged."""
+    if metrics.get("failed") or metrics.get("diverged"):
+        return [math.nan] * 3
+    return list(metrics.get(ERROR_KEY) or [math.nan] * 3)
+
+
 FAILURE_KINDS = ("error", "diverged", "invalid_command")
 
 
@@ -58,8 +65,10 @@ class Failure:
     @classmethod
     def from_exception(cls, exc: BaseException, with_traceback: bool = True) -> Failure:
         """The record of a run that raised ``exc`` (a diverged plant's error carries its time and state)."""
+        from hydroarc_mj.arm.plant import SimulationDiverged  # (MuJoCo is imported only where a run was)
+
         detail = "".join(traceback.format_exception(exc, limit=6)) if with_traceback else ""
-        if all(hasattr(exc, a) for a in ("t", "qpos", "qvel", "act")):   # SimulationDiverged
+        if isinstance(exc, SimulationDiverged):
             return cls("diverged", type(exc).__name__, str(exc), float(exc.t), diverged_state(exc), detail)
         return cls("error", type(exc).__name__, str(exc), None, None, detail)
 
@@ -74,15 +83,17 @@ class Failure:
 
 
 def diverged_state(exc) -> dict:
-    """q, qd (the joints) and P1, P2 (the first two activations of each cylinder) from a
-    SimulationDiverged, as lists."""
+    """q, qd (the joints) and P1, P2 (each cylinder's activations of that layout, :class:`CylinderAct
+    <hydroarc_mj.arm.hydraulics.CylinderAct>`; every cylinder has as many) from a SimulationDiverged, as lists."""
+    from hydroarc_mj.arm.hydraulics import CylinderAct
+
     act = np.asarray(exc.act, float)
     n = len(exc.qvel)
     per = len(act) // n if n else 0
     out = {"q": np.asarray(exc.qpos, float)[:n].tolist(), "qd": np.asarray(exc.qvel, float).tolist()}
-    if per >= 2:
-        out["P1"] = act[0::per][:n].tolist()
-        out["P2"] = act[1::per][:n].tolist()
+    if per > CylinderAct.P2:
+        out["P1"] = act[CylinderAct.P1::per][:n].tolist()
+        out["P2"] = act[CylinderAct.P2::per][:n].tolist()
     return out
 
 
