@@ -34,6 +34,9 @@ Nothing here is robust to what the model leaves out: the seal friction, the payl
 the errors directly through the linear gains. The defaults are backstepping-size gains (k1 = 60 1/s,
 K2 = 12000, 12000, 4000 N m s/rad, K3 = 300 1/s: the "paper" gain set of this baseline, whose numbers
 with ``acceleration="reference"`` are in docs/controllers.md); its "tuned" set comes from ``hydroarc tune``.
+
+On a machine of n joints theta = [m_L, T_n1..n] and K2, K3 have n entries; the per-joint defaults there are
+n copies of the median of the paper arm's three (:class:`~controllers.common.JointOptions`).
 """
 
 from __future__ import annotations
@@ -43,24 +46,26 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.arm.dynamics import rigid_body_terms, solve3
+from hydroarc_mj.arm.dynamics import rigid_body_terms
+from hydroarc_mj.arm.linalg import solve
 from hydroarc_mj.control.controller import Controller, Gain, Kernel, Measurement, NominalModel, no_theta
 
-from .arc_core import step1_errors, virtual_control_rate
-from .common import choice, compressibility_flow, gain, valve_command
+from .arc_core import step1_errors, step1_theta_names, virtual_control_rate
+from .common import JointOptions, choice, compressibility_flow, gain, joint_space, valve_command
 from .gain_sets import CommittedGains
 
 DEFAULT_GAINS = dict(k1=60.0, K2=(12000.0, 12000.0, 4000.0), K3=(300.0, 300.0, 300.0))
 ACCELERATIONS = ("reference", "model")
+THETA = (0.0, 0.0, 0.0, 0.0)
 
 
 class BacksteppingGains(NamedTuple):
     """The backstepping law's constants."""
 
     k1: float           # [1/s]
-    K2: np.ndarray      # (3,) z2 feedback [N m s/rad]
-    K3: np.ndarray      # (3,) z3 feedback [1/s]
-    theta: np.ndarray   # (4,) fixed model parameters [m_L (kg), T_n1..3 (N m)]
+    K2: np.ndarray      # (n,) z2 feedback [N m s/rad]
+    K3: np.ndarray      # (n,) z3 feedback [1/s]
+    theta: np.ndarray   # (1 + n,) fixed model parameters [m_L (kg), T_n1..n (N m)]
     model_accel: float  # 1: dP_Ld/dt along the model's acceleration at the measured P_L; 0: along qdd_r
     dt: float           # controller period [s] (unused by the law: it integrates nothing)
 
@@ -68,29 +73,30 @@ class BacksteppingGains(NamedTuple):
 class BacksteppingState(NamedTuple):
     """The last sample's errors, written in place (the law integrates nothing; kept for diagnostics)."""
 
-    z: np.ndarray       # (2, 3): z2 [rad/s] and z3 [N]
+    z: np.ndarray       # (2, n): z2 [rad/s] and z3 [N]
 
 
 @njit(cache=True)
 def model_acceleration(Mc, ML, Cc, CL, Gc, GL, dx, qd, P_L, theta):
     """qdd^ = M^-1 (dx/dq P_L - C qd - G + T_n) of the model with parameters theta at the measured state."""
     m = theta[0]
-    A = np.empty((3, 3))
-    rhs = np.empty(3)
-    for i in range(3):
+    n = qd.shape[0]
+    A = np.empty((n, n))
+    rhs = np.empty(n)
+    for i in range(n):
         Cq = 0.0
-        for j in range(3):
+        for j in range(n):
             A[i, j] = Mc[i, j] + ML[i, j] * m
             Cq += (Cc[i, j] + CL[i, j] * m) * qd[j]
         rhs[i] = dx[i, i] * P_L[i] - Cq - Gc[i] - GL[i] * m + theta[1 + i]
-    return solve3(A, rhs)
+    return solve(A, rhs)
 
 
 @njit(cache=True)
 def backstepping_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     """One sample of the backstepping law: returns u [V] and writes z2, z3 into ``state.z``.
 
-    ``ref`` (4, 3) is q_d and its first three derivatives at this sample.
+    ``ref`` (4, n) is q_d and its first three derivatives at this sample.
     """
     P_L = hyd.A1 * P1 - hyd.A2 * P2
     r0, r1, r2, r3 = ref[0], ref[1], ref[2], ref[3]
@@ -100,12 +106,13 @@ def backstepping_step(chain, hyd, g, state, q, qd, P1, P2, ref):
         qdd = model_acceleration(Mc, ML, Cc, CL, Gc, GL, dx, qd, P_L, g.theta)
     else:
         qdd = qr2
-    zero3 = np.zeros(3)
+    n = q.shape[0]
+    zero_n = np.zeros(n)
     # P_Ld and its derivative along (qd, the acceleration chosen above, reference), theta fixed (K_s2 = 0)
-    PLd, PLd_rate = virtual_control_rate(chain, q, qd, g.theta, r0, r1, r2, qd, qdd, np.zeros(4), r1, r2, r3,
-                                         g.k1, g.K2, zero3)
-    J = np.empty(3)
-    for i in range(3):
+    PLd, PLd_rate = virtual_control_rate(chain, q, qd, g.theta, r0, r1, r2, qd, qdd, np.zeros(n + 1), r1, r2, r3,
+                                         g.k1, g.K2, zero_n)
+    J = np.empty(n)
+    for i in range(n):
         J[i] = dx[i, i]
     z3 = P_L - PLd
     QLd = compressibility_flow(x, J * qd, hyd) + (PLd_rate - J * z2 - g.K3 * z3) / hyd.beta_e
@@ -114,12 +121,13 @@ def backstepping_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     return valve_command(QLd, P1, P2, x, hyd, hyd.u_max)
 
 
-class Backstepping(CommittedGains, Controller):
+class Backstepping(CommittedGains, JointOptions, Controller):
     """Known-model backstepping (module docstring): no adaptation, no robust term, no observer.
 
-    Options: k1 [1/s]; K2 [N m s/rad] and K3 [1/s] (3 each, swing/boom/stick); theta, the model's fixed
-    [m_L (kg), T_n1..3 (N m)] (default zeros: the nominal arm; the true payload makes it the known-model
-    controller of a loaded arm); acceleration, "reference" or "model" (what dP_Ld/dt is taken along).
+    Options: k1 [1/s]; K2 [N m s/rad] and K3 [1/s] (one per joint: swing/boom/stick on the paper arm); theta,
+    the model's fixed [m_L (kg), T_n1..n (N m)] (default zeros: the nominal arm; the true payload makes it
+    the known-model controller of a loaded arm); acceleration, "reference" or "model" (what dP_Ld/dt is
+    taken along). On n != 3 joints the default K2, K3 are n copies of the median of the paper arm's.
     """
 
     name = "backstepping"
@@ -127,25 +135,35 @@ class Backstepping(CommittedGains, Controller):
     theta_names = ()
     # what hydroarc tune searches: the two steps' feedback gains, per joint
     search_space = dict(k1=Gain(30.0, 1000.0), K2=Gain(50.0, 30000.0, size=3), K3=Gain(20.0, 1500.0, size=3))
+    defaults = dict(K2=DEFAULT_GAINS["K2"], K3=DEFAULT_GAINS["K3"], theta=THETA)
+    inertia_scaled = ('K2',)   # torque units: scaled by the machine's inertia
+    theta_options = ("theta",)
+
+    @classmethod
+    def search_space_for(cls, nominal: NominalModel) -> dict[str, Gain]:
+        """:attr:`search_space` with K2, K3 of n entries."""
+        n = nominal.n_joints
+        return cls.machine_space(dict(cls.search_space) if n == 3 else joint_space(cls.search_space, n), nominal)
 
     def __init__(self, nominal: NominalModel, dt: float, k1=DEFAULT_GAINS["k1"], K2=DEFAULT_GAINS["K2"],
-                 K3=DEFAULT_GAINS["K3"], theta=(0.0, 0.0, 0.0, 0.0),
+                 K3=DEFAULT_GAINS["K3"], theta=THETA,
                  acceleration: str = "reference"):
         super().__init__(nominal, dt)
-        th = gain("theta", theta, (4,), allow_negative=True)
+        self.init_joints(nominal)
+        th = self.theta_gain("theta", theta, step1_theta_names(self.joints), allow_negative=True)
         if th[0] < 0:
             raise ValueError(f"controller option theta: the payload theta[0] must be >= 0 kg; got {th[0]}")
         k1 = gain("k1", k1, ())
         if k1 <= 0:
             raise ValueError(f"controller option k1 must be > 0 [1/s]; got {k1}")
-        K2, K3 = gain("K2", K2, (3,)), gain("K3", K3, (3,))
+        K2, K3 = self.joint_gain("K2", K2), self.joint_gain("K3", K3)
         choice("acceleration", acceleration, ACCELERATIONS)
         self.gains = BacksteppingGains(k1, K2, K3, th, 1.0 if acceleration == "model" else 0.0, self.dt)
         self.chain = nominal.dynamics.chain
         self.hyd = nominal.hydraulics
 
     def reset(self, t: float, meas: Measurement) -> None:
-        self.state = BacksteppingState(np.zeros((2, 3)))
+        self.state = BacksteppingState(np.zeros((2, self.n)))
 
     def kernel(self) -> Kernel:
         return Kernel(backstepping_step, no_theta, (self.chain, self.hyd, self.gains), self.state)

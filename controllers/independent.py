@@ -62,7 +62,11 @@ together (T = 1 s, gains retuned with the law) 0.72, 1.04, 0.85.
 
 All partial derivatives of P_Ld are in closed form (:func:`desired_load_force`); the cylinder
 geometry x(q) = sqrt(c0 + c1 cos q + c2 sin q) - L0 is exact for a pin linkage about a hinge and
-is fitted once from the nominal model (:class:`CylinderGeometry`).
+is fitted once from the nominal model (:class:`CylinderFit`); a rotary motor's x = c0 + c1 q (its gear).
+
+On a machine of n joints theta = [J (n), d (n)] and every per-joint option has n entries (gamma 2 n);
+the defaults there are, per joint, the median of the paper arm's three numbers (the J rates of gamma
+the median of its three J rates, the d rates the median of its d rates; :class:`~controllers.common.JointOptions`).
 """
 
 from __future__ import annotations
@@ -76,7 +80,17 @@ from hydroarc_mj.arm.dynamics import mass_gravity_terms
 from hydroarc_mj.arm.params import JOINT_NAMES
 from hydroarc_mj.control.controller import Controller, Gain, Kernel, Measurement, NominalModel
 
-from .common import choice, compressibility_flow, copy_into, integrate_projected, triplet, valve_command
+from .common import (
+    JointOptions,
+    choice,
+    compressibility_flow,
+    copy_into,
+    integrate_projected,
+    joint_space,
+    name_token,
+    per_joint_default,
+    valve_command,
+)
 from .gain_sets import CommittedGains
 
 THETA_NAMES = ("J_swing", "J_boom", "J_stick", "d_swing", "d_boom", "d_stick")
@@ -99,48 +113,66 @@ DEFAULT_GAMMA = (500.0, 500.0, 50.0, 5e4, 5e4, 1e4)  # J: [kg m^2 s^2/rad^2 / (N
 
 
 class CylinderFit(NamedTuple):
-    """x(q) per cylinder in closed form: L(q)^2 = c0 + c1 cos q + c2 sin q, x = L - L0 (see :func:`fit_cylinders`)."""
+    """x(q) per actuator in closed form (see :func:`fit_cylinders`): a cylinder's L(q)^2 = c0 + c1 cos q +
+    c2 sin q, x = L - L0; a motor's (``linear`` 1) x = c0 + c1 q."""
 
     c0: np.ndarray
     c1: np.ndarray
     c2: np.ndarray
     L0: np.ndarray
+    linear: np.ndarray   # 1.0: a rotary motor, x = c0 + c1 q; 0.0: a cylinder
 
 
-def fit_cylinders(dynamics, joint_range) -> CylinderFit:
-    """The closed form of each cylinder's x(q), fitted once from the nominal model's own cylinder_x.
+def fit_cylinders(dynamics, joint_range, swept=None, joints=JOINT_NAMES) -> CylinderFit:
+    """The closed form of each actuator's x(q), fitted once from the nominal model's own cylinder_x.
 
-    Exact for a two-force member between a pin fixed to the parent body and one fixed to the
-    child body of the hinge (a point rotated about a fixed axis keeps a squared distance to a
-    fixed point that is affine in cos q, sin q); a residual above 1e-9 m^2 means the linkage is not
-    of that form.
+    A cylinder (``swept`` 1, the default for every actuator): exact for a two-force member between a pin
+    fixed to the parent body and one fixed to the child body of the hinge (a point rotated about a fixed
+    axis keeps a squared distance to a fixed point that is affine in cos q, sin q); a residual above
+    1e-9 m^2 means the linkage is not of that form. A motor (``swept`` 0): x = c0 + c1 q (its gear), a
+    residual above 1e-9 rad means it is not. ``joints`` names the joints in the errors.
     """
     L0 = np.asarray(dynamics.chain.L0, float)
     lo, hi = np.asarray(joint_range, float).T
     n = L0.shape[0]
+    motor = np.zeros(n) if swept is None else (np.asarray(swept, float) == 0.0) * 1.0
     c = np.zeros((3, n))
     qs = np.linspace(lo, hi, 7)                       # (7, n)
-    L2 = np.array([(dynamics.cylinder_x(q) + L0) ** 2 for q in qs])
+    xs = np.array([dynamics.cylinder_x(q) for q in qs])
+    L2 = (xs + L0) ** 2
     for i in range(n):
+        if motor[i]:
+            A = np.stack([np.ones(7), qs[:, i]], axis=1)
+            coef, *_ = np.linalg.lstsq(A, xs[:, i], rcond=None)
+            res = np.max(np.abs(A @ coef - xs[:, i]))
+            if res > 1e-9:
+                raise ValueError(f"motor of joint {joints[i]}: x(q) is not linear in q (residual {res:.3g} rad)")
+            c[:2, i] = coef
+            continue
         A = np.stack([np.ones(7), np.cos(qs[:, i]), np.sin(qs[:, i])], axis=1)
         coef, *_ = np.linalg.lstsq(A, L2[:, i], rcond=None)
         res = np.max(np.abs(A @ coef - L2[:, i]))
         if res > 1e-9:
-            raise ValueError(f"cylinder {JOINT_NAMES[i]}: L(q)^2 is not affine in (cos q, sin q) "
+            raise ValueError(f"cylinder {joints[i]}: L(q)^2 is not affine in (cos q, sin q) "
                              f"(residual {res:.3g} m^2); the pin-linkage closed form does not apply")
         c[:, i] = coef
-    return CylinderFit(c[0].copy(), c[1].copy(), c[2].copy(), L0.copy())
+    return CylinderFit(c[0].copy(), c[1].copy(), c[2].copy(), L0.copy(), motor)
 
 
 @njit(cache=True)
 def cylinder_kinematics(q, fit):
-    """x [m], x' = dx/dq [m/rad], x'' [m/rad^2] from L^2 = c0 + c1 cos q + c2 sin q."""
+    """x [m], x' = dx/dq [m/rad], x'' [m/rad^2] from L^2 = c0 + c1 cos q + c2 sin q (a motor: x = c0 + c1 q)."""
     c0, c1, c2, L0 = fit.c0, fit.c1, fit.c2, fit.L0
     n = q.shape[0]
     x = np.empty(n)
     xp = np.empty(n)
     xpp = np.empty(n)
     for i in range(n):
+        if fit.linear[i] > 0.0:
+            x[i] = c0[i] + c1[i] * q[i]
+            xp[i] = c1[i]
+            xpp[i] = 0.0
+            continue
         cq, sq = np.cos(q[i]), np.sin(q[i])
         S = c0[i] + c1[i] * cq + c2[i] * sq
         S1 = -c1[i] * sq + c2[i] * cq
@@ -179,8 +211,8 @@ class IndependentGains(NamedTuple):
     k1: float
     k2: np.ndarray          # whole z2 feedback gain (linear + robust) [N m s/rad]
     k3: np.ndarray          # whole z3 feedback gain (linear + robust) [1/s]
-    gamma: np.ndarray       # (6,) adaptation rates of [J (3), d (3)]
-    lo: np.ndarray          # (6,) projection bounds
+    gamma: np.ndarray       # (2 n,) adaptation rates of [J (n), d (n)]
+    lo: np.ndarray          # (2 n,) projection bounds
     hi: np.ndarray
     comp_scale: float       # 1: model compensation J^ qdd_r + d^ in P_Ld; 0: dropped (ablation)
     dt: float               # controller period [s]
@@ -189,8 +221,8 @@ class IndependentGains(NamedTuple):
 
 
 class IndependentState(NamedTuple):
-    theta: np.ndarray       # theta^ = [J (3), d (3)], advanced in place
-    qd_prev: np.ndarray     # (3,) the previous sample's measured qd (the first sample's at the start)
+    theta: np.ndarray       # theta^ = [J (n), d (n)], advanced in place
+    qd_prev: np.ndarray     # (n,) the previous sample's measured qd (the first sample's at the start)
     samples: np.ndarray     # (1,) samples since reset (t = samples dt)
 
 
@@ -198,7 +230,7 @@ class IndependentState(NamedTuple):
 def independent_step(fit, hyd, g, state, q, qd, P1, P2, ref):
     """One sample of the independent ARC: returns u [V] and advances ``state.theta`` in place.
 
-    ``ref`` (4, 3) is q_d and its first three derivatives at this sample.
+    ``ref`` (4, n) is q_d and its first three derivatives at this sample.
     """
     theta, k1, k2, gamma, comp_scale, dt = state.theta, g.k1, g.k2, g.gamma, g.comp_scale, g.dt
     n = q.shape[0]
@@ -239,27 +271,39 @@ def independent_step(fit, hyd, g, state, q, qd, P1, P2, ref):
     return u
 
 
-def parameter_bounds(dynamics, joint_range, q_start, payload_max=60.0):
-    """Adaptation bounds (k=6, 2) and the initial estimate (6,).
+def parameter_bounds(dynamics, joint_range, q_start, payload_max=60.0, disturbance_max=200.0):
+    """Adaptation bounds (k = 2 n, 2) and the initial estimate (2 n,).
 
     J_i in [0.2 M_ii(q_start, 0), max(5 M_ii(q_start, 0), 1.2 max_q M_ii(q, payload_max))]: [0.2x, 5x]
     alone would exclude the stick's true 23.4 kg m^2 with a 30 kg payload (5x is 21), so the
     upper bound also covers the heaviest payload anywhere in the range.
-    d_i in +-max(3 max_q |G_i(q, payload_max)|, 200 N m): the swing axis is vertical (G_1 = 0), so
-    200 N m (the T_n bound of the coordinated designs, docs/reference-arm.md section 6) keeps room for
-    its coupling and friction torques.
-    The max over q is over a 9^3 grid of the joint range (the extremes are interior for the stick).
+    d_i in +-max(3 max_q |G_i(q, payload_max)|, disturbance_max): the swing axis is vertical (G_1 = 0), so
+    disturbance_max (the T_n bound of the coordinated designs: the machine's bounds, 60 kg and 200 N m on
+    the paper arm, docs/reference-arm.md section 6) keeps room for its coupling and friction torques.
+    The max over q is over a 9^3 grid of the joint range (the extremes are interior for the stick); on n
+    joints a p^n grid, p = 9 up to n = 4 and else the largest p >= 2 with p^n <= 9^4 (:func:`grid_points`).
     """
     lo, hi = np.asarray(joint_range, float).T
+    n = lo.shape[0]
     q0 = np.asarray(q_start, float)
     M0 = np.diag(dynamics.mass_matrix(q0, 0.0))
-    grid = np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], 9) for i in range(3)], indexing="ij"), -1).reshape(-1, 3)
+    p = grid_points(n)
+    grid = np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], p) for i in range(n)], indexing="ij"), -1).reshape(-1, n)
     Mmax, Gmax = _grid_maxima(dynamics.chain, np.ascontiguousarray(grid), float(payload_max))
     J_lo, J_hi = 0.2 * M0, np.maximum(5.0 * M0, 1.2 * Mmax)
-    d_hi = np.maximum(3.0 * Gmax, 200.0)
+    d_hi = np.maximum(3.0 * Gmax, float(disturbance_max))
     bounds = np.stack([np.r_[J_lo, -d_hi], np.r_[J_hi, d_hi]], axis=1)
     theta0 = np.r_[M0, dynamics.gravity(q0, 0.0)]
     return bounds, theta0
+
+
+def grid_points(n: int, most: int = 9 ** 4) -> int:
+    """Grid points per joint of parameter_bounds' search: 9 while 9^n <= ``most``, else the largest p >= 2
+    with p^n <= most (2 if even 2^n is more)."""
+    p = 9
+    while p > 2 and p ** n > most:
+        p -= 1
+    return p
 
 
 @njit(cache=True)
@@ -283,15 +327,31 @@ def _grid_maxima(chain, grid, payload):
     return Mmax, Gmax
 
 
-class IndependentARC(CommittedGains, Controller):
+def theta_names(joints=JOINT_NAMES) -> tuple[str, ...]:
+    """[J per joint, d per joint] by name (THETA_NAMES on the paper arm)."""
+    tokens = [name_token(j) for j in joints]
+    return tuple(f"J_{j}" for j in tokens) + tuple(f"d_{j}" for j in tokens)
+
+
+def default_gamma(n: int) -> tuple:
+    """gamma's default on n joints: DEFAULT_GAMMA for n = 3, else per joint the median of its J rates, then of
+    its d rates."""
+    if n == 3:
+        return DEFAULT_GAMMA
+    return per_joint_default(DEFAULT_GAMMA[:3], n) + per_joint_default(DEFAULT_GAMMA[3:], n)
+
+
+class IndependentARC(CommittedGains, JointOptions, Controller):
     """Per-joint single-rod ARC (Yao et al. 2000), coupling lumped into d_i (module docstring).
 
-    Options: k1 [1/s]; k2, ks2 [N m s/rad] (linear and robust z2 gains); k3, ks3 [1/s]; gamma (6,)
-    adaptation rates for [J (3), d (3)]; adapt (False freezes every estimate at its start value, as the
-    coordinated ARCs' option of that name does); model_compensation (False drops J^ qdd_r + d^ from P_Ld);
+    Options: k1 [1/s]; k2, ks2 [N m s/rad] (linear and robust z2 gains); k3, ks3 [1/s] (each one number or
+    one per joint); gamma (2 n,) adaptation rates for [J (n), d (n)] (n = 3 on the paper arm); adapt (False
+    freezes every estimate at its start value, as the coordinated ARCs' option of that name does);
+    model_compensation (False drops J^ qdd_r + d^ from P_Ld);
     j_regressor ("delayed" or "measured") and j_settle [s] (inf: constant J rates), the inertia law under
     noise (module docstring).
     The adaptation bounds and the initial estimate are set at the start pose (the first sample's q_d).
+    On n != 3 joints each default is the median of the paper arm's three (module docstring).
     """
 
     name = "independent"
@@ -301,30 +361,66 @@ class IndependentARC(CommittedGains, Controller):
     search_space = dict(k1=Gain(30.0, 1000.0), k2=Gain(20.0, 20000.0, size=3), ks2=Gain(1.0, 5000.0, size=3),
                         k3=Gain(20.0, 1500.0, size=3), ks3=Gain(1.0, 1000.0, size=3),
                         gamma=Gain((10.0, 10.0, 1.0, 1e2, 1e2, 1e2), (1e4, 1e4, 1e3, 1e6, 1e6, 1e6), size=6))
+    defaults = dict(k2=DEFAULT_K2, ks2=DEFAULT_KS2, k3=DEFAULT_K3, ks3=DEFAULT_KS3, gamma=DEFAULT_GAMMA)
+    inertia_scaled = ('k2', 'ks2', 'gamma')   # torque units: scaled by the machine's inertia
+
+    @classmethod
+    def paper_default(cls, option: str, n: int, scale=None):
+        if option != "gamma":
+            return super().paper_default(option, n, scale)
+        gamma = default_gamma(n)
+        if scale is None:
+            return gamma
+        return tuple(float(v) for v in np.asarray(gamma) * np.r_[scale, scale])
+
+    @classmethod
+    def search_space_for(cls, nominal: NominalModel) -> dict[str, Gain]:
+        """:attr:`search_space` on n joints: the per-joint gains n entries, gamma 2 n (per joint the median of
+        the paper arm's J ranges, then of its d ranges)."""
+        n = nominal.n_joints
+        if n == 3:
+            return cls.machine_space(dict(cls.search_space), nominal)
+        space = joint_space(cls.search_space, n)
+        g = cls.search_space["gamma"]
+        space["gamma"] = g._replace(low=per_joint_default(g.low[:3], n) + per_joint_default(g.low[3:], n),
+                                    high=per_joint_default(g.high[:3], n) + per_joint_default(g.high[3:], n),
+                                    size=2 * n)
+        return cls.machine_space(space, nominal)
 
     def __init__(self, nominal: NominalModel, dt: float, k1=DEFAULT_K1, k2=DEFAULT_K2,
                  ks2=DEFAULT_KS2, k3=DEFAULT_K3, ks3=DEFAULT_KS3, gamma=DEFAULT_GAMMA, adapt: bool = True,
                  model_compensation: bool = True, j_regressor: str = "delayed", j_settle=DEFAULT_J_SETTLE):
         super().__init__(nominal, dt)
+        self.init_joints(nominal)
+        n = self.n
+        self.theta_names = theta_names(self.joints)
         choice("j_regressor", j_regressor, J_REGRESSORS)
         if isinstance(j_settle, bool) or not (isinstance(j_settle, (int, float)) and j_settle > 0):
             raise ValueError(f"controller option j_settle must be > 0 [s] (inf: constant J rates); got {j_settle!r}")
         if not (np.isfinite(k1) and k1 > 0):
             raise ValueError(f"controller option k1 must be > 0 [1/s]; got {k1}")
-        g = np.asarray(gamma, float)
-        if g.shape != (6,) or not np.all(np.isfinite(g)) or np.any(g < 0):
-            raise ValueError(f"controller option gamma must be 6 finite rates >= 0 (J_swing..d_stick); got {gamma!r}")
-        self._gains = dict(k1=float(k1), k2=triplet("k2", k2) + triplet("ks2", ks2, positive=False),
-                           k3=triplet("k3", k3) + triplet("ks3", ks3, positive=False),
+        gamma = self.sized("gamma", gamma)
+        try:
+            g = np.asarray(gamma, float)
+        except (TypeError, ValueError):
+            g = np.full(0, np.nan)
+        if g.shape != (2 * n,) or not np.all(np.isfinite(g)) or np.any(g < 0):
+            raise ValueError(f"controller option gamma must be {2 * n} finite rates >= 0 "
+                             f"({', '.join(self.theta_names)}); got {gamma!r}")
+        num = self.joint_numbers
+        self._gains = dict(k1=float(k1), k2=num("k2", k2) + num("ks2", ks2, positive=False),
+                           k3=num("k3", k3) + num("ks3", ks3, positive=False),
                            gamma=g * (1.0 if adapt else 0.0),
                            comp_scale=1.0 if model_compensation else 0.0, dt=self.dt,
                            delayed=j_regressor == "delayed", j_settle=float(j_settle))
         self.hyd = nominal.hydraulics
-        self.fit = fit_cylinders(nominal.dynamics, nominal.joint_range)
+        self.fit = fit_cylinders(nominal.dynamics, nominal.joint_range, nominal.hydraulics.swept, self.joints)
         self._bounds = None
 
     def reset(self, t: float, meas: Measurement) -> None:
-        self._bounds, theta0 = parameter_bounds(self.nominal.dynamics, self.nominal.joint_range, meas.reference[0])
+        b = self.nominal.bounds
+        self._bounds, theta0 = parameter_bounds(self.nominal.dynamics, self.nominal.joint_range, meas.reference[0],
+                                                b.payload_max, b.disturbance_max)
         self.gains = IndependentGains(lo=np.ascontiguousarray(self._bounds[:, 0]),
                                       hi=np.ascontiguousarray(self._bounds[:, 1]), **self._gains)
         self.state = IndependentState(theta0, np.array(meas.qd, float), np.zeros(1))
@@ -350,5 +446,5 @@ class IndependentARC(CommittedGains, Controller):
 
 @njit(cache=True)
 def independent_theta(state, out):
-    """theta_hat = [J (3), d (3)] into out (6,)."""
+    """theta_hat = [J (n), d (n)] into out (2 n,)."""
     copy_into(out, state.theta)

@@ -6,8 +6,8 @@ control P^_Ld = P_Ld(q, ydot_r, theta^, t) is fully calculable without joint acc
 (eqs. 19-23) makes z3^ = P_L - P^_Ld small and backs out the valve command.
 
 Choices and departures from the printed equations (each derived from the Lyapunov argument):
-* theta = [m_L, T_n1, T_n2, T_n3] (the 4 printed gains of Gamma). The bulk modulus (theta_3 of
-  eqs. 19-22) is not adapted: it is taken as known at its nominal value, and its uncertainty is left
+* theta = [m_L, T_n1, T_n2, T_n3] (the 4 printed gains of Gamma; [m_L, T_n1..n] on n joints). The bulk
+  modulus (theta_3 of eqs. 19-22) is not adapted: it is taken as known at its nominal value, and its uncertainty is left
   to the robust gain of step 2 (docs/reference-arm.md section 7; the default k_s3 is 0, so in the
   study, whose plant has the nominal bulk modulus, no robust term acts on it).
 * eq. (15) is written with the observer's own estimate theta-bar_2 (not theta-hat_2): that is what
@@ -36,6 +36,10 @@ Choices and departures from the printed equations (each derived from the Lyapuno
   departure from the paper's design; its derivative is still taken along yddot_r, so the uncalculable
   part dP_Ld/dqd (qdd - yddot_r) is left to the feedback. Not the default (docs/controllers.md: it doubles the valve's
   activity under noise).
+
+On a machine of n joints every per-joint gain has n entries, Gamma and Gamma_o 1 + n ([m_L, T_n1..n]);
+the defaults there are the paper arm's by the rule of :class:`~controllers.common.JointOptions` (each
+per-joint default n copies of the median of its three numbers; the m_L entries kept).
 """
 
 from __future__ import annotations
@@ -45,11 +49,22 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.arm.dynamics import rigid_body_terms_dm, solve3
+from hydroarc_mj.arm.dynamics import rigid_body_terms_dm
+from hydroarc_mj.arm.linalg import solve
 from hydroarc_mj.control.controller import Gain, Kernel, Measurement
 
-from .arc_core import Step1ARC, step1_regressor_terms, virtual_control_rate_mass
-from .common import choice, compressibility_flow, copy_into, gain, integrate_projected, project_rate, valve_command
+from .arc_core import Step1ARC, step1_regressor_terms, step1_theta_names, virtual_control_rate_mass
+from .common import (
+    choice,
+    compressibility_flow,
+    copy_into,
+    gain,
+    integrate_projected,
+    joint_space,
+    per_joint_default,
+    project_rate,
+    valve_command,
+)
 from .gain_sets import CommittedGains
 from .payload_estimator import (
     DEFAULT_LAMBDA,
@@ -64,10 +79,21 @@ from .payload_estimator import (
     ls_options,
 )
 from .payload_estimator import THETA_NAMES as LS_THETA_NAMES
+from .payload_estimator import theta_names as ls_theta_names
 
 THETA_NAMES = ("m_L", "T_swing", "T_boom", "T_stick")
-THETA_MIN = np.array([0.0, -200.0, -200.0, -200.0])   # docs/reference-arm.md section 6
+M_L_MAX, T_N_MAX = 60.0, 200.0   # [kg], [N m]: docs/reference-arm.md section 6
+THETA_MIN = np.array([0.0, -200.0, -200.0, -200.0])
 THETA_MAX = np.array([60.0, 200.0, 200.0, 200.0])
+
+
+def step1_bounds(n: int, payload_max: float = M_L_MAX, disturbance_max: float = T_N_MAX
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of [m_L, T_n1..n]: m_L in [0, payload_max] kg, T_n in +-disturbance_max N m (the machine's
+    bounds, :class:`~hydroarc_mj.control.controller.ControlBounds`; THETA_MIN, THETA_MAX on the paper arm)."""
+    return (np.r_[0.0, np.full(n, -float(disturbance_max))],
+            np.r_[float(payload_max), np.full(n, float(disturbance_max))])
+
 
 # Paper, Section 4 (observer-based ARC)
 PAPER_GAINS = dict(k1=200.0, K2=(310.0, 250.0, 240.0), K3=(310.0, 250.0, 240.0), ko1=500.0,
@@ -89,6 +115,8 @@ GAMMA_MASS = 500.0
 GAMMA_T = (5e4, 5e4, 1e4)
 ROBUST_GAINS = dict(Ks2=(1500.0, 1500.0, 800.0), ks3=(0.0, 0.0, 0.0), kos=(5000.0, 5000.0, 2500.0))
 VELOCITIES = ("observer", "measured")
+THETA0 = (0.0, 0.0, 0.0, 0.0)
+GAMMA = (GAMMA_MASS,) + GAMMA_T
 
 
 @njit(cache=True)
@@ -116,25 +144,26 @@ def _observer_accel_terms(Mc, ML, Cc, CL, Gc, GL, dx, qd, ydr, P_L, theta_bar, K
     """observer_accel from the rigid-body terms at (q, qd) (computed once per sample by the caller)."""
     m = theta_bar[0]
     eo2 = qd - ydr
-    rhs = np.empty(3)
-    corr = np.empty(3)
-    A = np.empty((3, 3))
-    B = np.empty((3, 3))
-    for i in range(3):
+    n = qd.shape[0]
+    rhs = np.empty(n)
+    corr = np.empty(n)
+    A = np.empty((n, n))
+    B = np.empty((n, n))
+    for i in range(n):
         Cy = 0.0
-        for j in range(3):
+        for j in range(n):
             Cy += (Cc[i, j] + CL[i, j] * m) * ydr[j]
             A[i, j] = Mc[i, j] + ML[i, j] * m
             B[i, j] = A[i, j]
         B[i, i] += dt * Ko[i]
         rhs[i] = dx[i, i] * P_L[i] + theta_bar[1 + i] - (Cy + Gc[i] + GL[i] * m)
         corr[i] = Ko[i] * eo2[i]
-    yddr = solve3(A, rhs) + solve3(B, corr)
-    w = np.empty(3)
-    for i in range(3):
+    yddr = solve(A, rhs) + solve(B, corr)
+    w = np.empty(n)
+    for i in range(n):
         Cy = 0.0
         My = 0.0
-        for j in range(3):
+        for j in range(n):
             Cy += CL[i, j] * ydr[j]
             My += ML[i, j] * yddr[j]
         w[i] = Cy + GL[i] + My
@@ -161,12 +190,14 @@ class ObserverGains(NamedTuple):
     ls_gate: float     # [kg/(N m)] the law follows the estimate once sqrt(P_mm) is below this
     measured_velocity: float   # 1: P_Ld at the measured qd; 0: P^_Ld at ydot_r (the paper)
     est: EstimatorGains
+    lo: np.ndarray     # (1 + n,) bounds of theta^ and theta-bar (theta_bounds)
+    hi: np.ndarray
 
 
 class ObserverState(NamedTuple):
     """What the law integrates, advanced in place each sample."""
 
-    theta: np.ndarray      # theta^ = [m_L, T_n1..3] of the controller
+    theta: np.ndarray      # theta^ = [m_L, T_n1..n] of the controller
     theta_bar: np.ndarray  # the observer's own estimate
     y: np.ndarray          # observer position estimate [rad]
     ydr: np.ndarray        # ydot_r [rad/s]
@@ -184,14 +215,31 @@ class ObserverARC(CommittedGains, Step1ARC):
                         Ks2=Gain(20.0, 10000.0, size=3),
                         Gamma=Gain((GAMMA_MASS, 1e2, 1e2, 1e2), (GAMMA_MASS, 1e6, 1e6, 1e6), size=4),
                         ko1=Gain(50.0, 5000.0), Ko2=Gain(50.0, 20000.0, size=3))
+    defaults = dict(K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"], Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"],
+                    Ko2=PAPER_GAINS["Ko2"], kos=ROBUST_GAINS["kos"], Gamma=GAMMA, Gamma_o=PAPER_GAINS["Gamma_o"],
+                    theta0=THETA0)
+    inertia_scaled = ('K2', 'Ks2', 'Ko2', 'kos', 'Gamma', 'Gamma_o')   # torque units: scaled by the machine's inertia
+    theta_options = ("theta0", "Gamma", "Gamma_o")
+
+    @classmethod
+    def search_space_for(cls, nominal) -> dict[str, Gain]:
+        """:attr:`search_space` on n joints: every per-joint gain n entries, Gamma 1 + n (m_L's held)."""
+        n = nominal.n_joints
+        if n == 3:
+            return cls.machine_space(dict(cls.search_space), nominal)
+        space = joint_space(cls.search_space, n)
+        space["Gamma"] = Gain((GAMMA_MASS,) + per_joint_default((1e2,) * 3, n),
+                              (GAMMA_MASS,) + per_joint_default((1e6,) * 3, n), size=1 + n)
+        return cls.machine_space(space, nominal)
 
     def __init__(self, nominal, dt, k1=PAPER_GAINS["k1"], K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"],
                  Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"], ko1=PAPER_GAINS["ko1"], Ko2=PAPER_GAINS["Ko2"],
-                 kos=ROBUST_GAINS["kos"], Gamma=(GAMMA_MASS,) + GAMMA_T, Gamma_o=PAPER_GAINS["Gamma_o"],
-                 theta0=(0.0, 0.0, 0.0, 0.0), adapt=True, model_compensation=True, payload_estimator="ls",
+                 kos=ROBUST_GAINS["kos"], Gamma=GAMMA, Gamma_o=PAPER_GAINS["Gamma_o"],
+                 theta0=THETA0, adapt=True, model_compensation=True, payload_estimator="ls",
                  ls_lambda=DEFAULT_LAMBDA, ls_forgetting=0.0, ls_rate=DEFAULT_LS_RATE, ls_gate=DEFAULT_LS_GATE,
                  velocity="observer"):
-        """Gains default to the paper's with the documented changes. ``adapt=False`` freezes every estimate
+        """Gains default to the paper's with the documented changes (on n != 3 joints sized by the rule of the
+        module docstring). ``adapt=False`` freezes every estimate
         of the law and ``model_compensation=False`` drops the calculable dP^_Ld/dt of eq. (21): ablations.
 
         ``payload_estimator``: "gradient" (the paper: the law's m_L by eq. 24, the observer's by eq. 17) or
@@ -201,17 +249,24 @@ class ObserverARC(CommittedGains, Step1ARC):
         bandwidth, ``ls_forgetting`` [1/s] its forgetting rate. ``velocity``: "observer" (the paper: P^_Ld
         at ydot_r) or "measured" (P_Ld at the measured qd, the observer kept for yddot_r only).
         """
-        super().__init__(nominal, dt, k1, K2, K3, Ks2, ks3, theta0, THETA_MIN, THETA_MAX)
+        n = nominal.n_joints
+        b = nominal.bounds
+        self.lo, self.hi = step1_bounds(n, b.payload_max, b.disturbance_max)
+        super().__init__(nominal, dt, k1, K2, K3, Ks2, ks3, theta0, self.lo, self.hi)
         choice("velocity", velocity, VELOCITIES)
-        ls, est, rate, gate = ls_options(self.dt, THETA_MIN, THETA_MAX, nominal.params.coulomb_velocity,
-                                         payload_estimator, ls_lambda, ls_forgetting, ls_rate, ls_gate)
+        ls, est, rate, gate = ls_options(self.dt, self.lo, self.hi, nominal.params.coulomb_velocity,
+                                         payload_estimator, ls_lambda, ls_forgetting, ls_rate, ls_gate, b)
         on = 1.0 if adapt else 0.0
         use_ls = 1.0 if (ls and adapt) else 0.0
-        Gamma, Gamma_o = gain("Gamma", Gamma, (4,)) * on, gain("Gamma_o", Gamma_o, (4,)) * on
+        names = step1_theta_names(self.joints)
+        self.theta_names = (names + tuple("obs_" + v for v in names)
+                            + tuple("ls_" + v for v in ls_theta_names(self.joints)))
+        Gamma = self.theta_gain("Gamma", Gamma, names) * on
+        Gamma_o = self.theta_gain("Gamma_o", Gamma_o, names) * on
         self.gains = ObserverGains(self.k1, self.K2, self.K3, self.Ks2, self.ks3, gain("ko1", ko1, ()),
-                                   gain("Ko2", Ko2, (3,)), gain("kos", kos, (3,)), Gamma, Gamma_o,
+                                   self.joint_gain("Ko2", Ko2), self.joint_gain("kos", kos), Gamma, Gamma_o,
                                    1.0 if model_compensation else 0.0, self.dt, use_ls, rate, gate,
-                                   1.0 if velocity == "measured" else 0.0, est)
+                                   1.0 if velocity == "measured" else 0.0, est, self.lo, self.hi)
 
     def reset(self, t, meas: Measurement):
         # ydot_r = ydot - k_o1 (q - y), with y = q at start
@@ -225,7 +280,7 @@ class ObserverARC(CommittedGains, Step1ARC):
     @property
     def theta_bounds(self):
         est = self.gains.est
-        lo, hi = np.r_[np.tile(THETA_MIN, 2), est.lo], np.r_[np.tile(THETA_MAX, 2), est.hi]
+        lo, hi = np.r_[np.tile(self.lo, 2), est.lo], np.r_[np.tile(self.hi, 2), est.hi]
         return np.column_stack([lo, hi])
 
     def kernel(self):
@@ -248,7 +303,7 @@ class ObserverARC(CommittedGains, Step1ARC):
 def observer_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     """One sample of the observer-based ARC: returns u and advances ``state`` in place.
 
-    ``ref`` (4, 3) is q_d and its first three derivatives at this sample.
+    ``ref`` (4, n) is q_d and its first three derivatives at this sample.
     """
     theta, theta_bar, y, ydr = state.theta, state.theta_bar, state.y, state.ydr
     P_L = hyd.A1 * P1 - hyd.A2 * P2
@@ -270,14 +325,15 @@ def observer_step(chain, hyd, g, state, q, qd, P1, P2, ref):
         if follow:
             theta_rate[0] = rate
     # eq. (24) with phi^_3 = 0 for m_L, T_n (beta_e known): the rate is known before P^_Ld is used
-    theta_rate_proj = project_rate(theta, theta_rate, THETA_MIN, THETA_MAX)
+    theta_rate_proj = project_rate(theta, theta_rate, g.lo, g.hi)
     # P^_Ld and its exact time derivative along (qd, yddot_r, theta^-dot, reference); with
     # measured_velocity P_Ld is taken at the measured qd, its qd-derivative still along yddot_r
     v = qd if g.measured_velocity > 0.0 else ydr
     PLd, PLd_rate, _, _ = virtual_control_rate_mass(chain, q, v, theta, r0, r1, r2, qd, yddr, theta_rate_proj, r1,
                                                     r2, r3, g.k1, g.K2, g.Ks2)
-    J = np.empty(3)
-    for i in range(3):
+    n = q.shape[0]
+    J = np.empty(n)
+    for i in range(n):
         J[i] = dx[i, i]
     z3 = P_L - PLd
     Q0 = compressibility_flow(x, J * qd, hyd)
@@ -285,12 +341,12 @@ def observer_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     QLd = Q0 + (g.rate_gain * PLd_rate - J * z2) / beta_e - (g.K3 + g.ks3) * z3 / beta_e
     u = valve_command(QLd, P1, P2, x, hyd, hyd.u_max)
     # state updates (forward Euler at the controller rate)
-    copy_into(theta, integrate_projected(theta, theta_rate, THETA_MIN, THETA_MAX, g.dt))
-    obs_rate = np.empty(4)
+    copy_into(theta, integrate_projected(theta, theta_rate, g.lo, g.hi, g.dt))
+    obs_rate = np.empty(n + 1)
     obs_rate[0] = -g.Gamma_o[0] * (w @ eo2)
-    for i in range(3):
+    for i in range(n):
         obs_rate[1 + i] = g.Gamma_o[1 + i] * eo2[i]
-    copy_into(theta_bar, integrate_projected(theta_bar, obs_rate, THETA_MIN, THETA_MAX, g.dt))
+    copy_into(theta_bar, integrate_projected(theta_bar, obs_rate, g.lo, g.hi, g.dt))
     if follow:
         theta_bar[0] = theta[0]
     # The observer is integrated in the states (y, ydot_r): d/dt ydot_r = yddot_r exactly (eq. 14),
@@ -304,9 +360,10 @@ def observer_step(chain, hyd, g, state, q, qd, P1, P2, ref):
 @njit(cache=True)
 def observer_theta(state, out):
     """theta_hat = [theta^, theta-bar, the least-squares estimates] into out."""
-    for i in range(4):
+    k = state.theta.shape[0]
+    for i in range(k):
         out[i] = state.theta[i]
-        out[4 + i] = state.theta_bar[i]
+        out[k + i] = state.theta_bar[i]
     est = state.est.theta
     for i in range(est.shape[0]):
-        out[8 + i] = est[i]
+        out[2 * k + i] = est[i]

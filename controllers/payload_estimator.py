@@ -49,6 +49,10 @@ recursion runs on the unconstrained theta_u. Clamping inside the recursion inste
 inconsistent: measured in the noise case (no payload), where the start at rest puts the unconstrained
 m_L at -16 kg, the clamped recursion wandered to the 60 kg bound at 0.5 s and ended at 5.2 kg; the
 unconstrained one ends at -0.07 kg (given out as 0).
+
+On a machine of n joints theta has 1 + 3 n entries ([m_L, T_n (n), F_c (n), b (n)]), the regression n
+equations per sample; n is read from the bounds (:func:`estimator_gains`) and, in the compiled functions,
+from the arrays' shapes. The prior's standard deviations are the same per joint (DEFAULT_PRIOR's).
 """
 
 from __future__ import annotations
@@ -58,23 +62,27 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.arm.dynamics import solve3
+from hydroarc_mj.arm.linalg import solve
+from hydroarc_mj.arm.params import JOINT_NAMES
 
-from .common import choice, gain
+from .common import choice, gain, name_token
 
-N_THETA = 10
+N_THETA = 10   # on the paper arm (1 + 3 n on n joints)
 THETA_NAMES = ("m_L", "T_swing", "T_boom", "T_stick", "Fc_swing", "Fc_boom", "Fc_stick", "b_swing", "b_boom",
                "b_stick")
 # Bounds of the friction levels (the payload and T_n bounds are the controllers'): F_c in [0, 1000] N,
 # b in [0, 1e4] N s/m, 20x and 33x the plant's (docs/reference-arm.md section 3).
 FRICTION_MIN = np.zeros(6)
 FRICTION_MAX = np.array([1000.0] * 3 + [1e4] * 3)
+FC_MAX, B_MAX = 1000.0, 1e4
+M_L_REF, T_REF = 60.0, 200.0   # [kg], [N m] the paper arm's payload and T_n bounds (the defaults below are its)
 # Defaults. lam = 10 1/s: the filter averages the noise of qd and P over about 0.1 s, and at 1 kHz its
 # discretisation stays consistent (lam dt = 0.01). Prior: 30 kg, 100 N m, 200 N, 2000 N s/m standard
 # deviations against unit-weight torque residuals: negligible after the first samples of motion (the
 # payload regressor is of the order of 10 N m per kg, its information about 1e2 per sample against 1/900).
 DEFAULT_LAMBDA = 10.0
 DEFAULT_PRIOR = (30.0, 100.0, 100.0, 100.0, 200.0, 200.0, 200.0, 2000.0, 2000.0, 2000.0)
+PRIOR_SD = (30.0, 100.0, 200.0, 2000.0)   # m_L [kg], and per joint T_n [N m], F_c [N], b [N s/m]
 ROWS = 7   # filtered inputs: p_c, p_L, tau, s_c, s_L, dx/dq tanh(xd/v_c), (dx/dq)^2 qd
 PAYLOAD_ESTIMATORS = ("gradient", "ls")
 # How a law's m_L follows the estimate (follow_rate). The estimate is trusted once its standard deviation
@@ -91,67 +99,120 @@ DEFAULT_LS_RATE = 3000.0
 DEFAULT_LS_GATE = 0.1
 
 
+def theta_names(joints=JOINT_NAMES) -> tuple[str, ...]:
+    """[m_L, T_n, F_c, b per joint] by name (THETA_NAMES on the paper arm)."""
+    tokens = [name_token(j) for j in joints]
+    return ("m_L",) + tuple(f"{p}_{j}" for p in ("T", "Fc", "b") for j in tokens)
+
+
+def friction_bounds(n: int, bounds=None) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of [F_c (n), b (n)]: [0, coulomb_max] and [0, viscous_max] of the machine's bounds
+    (:class:`~hydroarc_mj.control.controller.ControlBounds`; FRICTION_MIN, FRICTION_MAX on the paper arm)."""
+    fc, bv = (FC_MAX, B_MAX) if bounds is None else (bounds.coulomb_max, bounds.viscous_max)
+    return np.zeros(2 * n), np.array([fc] * n + [bv] * n)
+
+
+def _arm_bounds(bounds) -> bool:
+    return bounds is None or (bounds.payload_max, bounds.disturbance_max, bounds.coulomb_max,
+                              bounds.viscous_max) == (M_L_REF, T_REF, FC_MAX, B_MAX)
+
+
+def default_prior(n: int, bounds=None) -> tuple:
+    """The prior's standard deviations on n joints (DEFAULT_PRIOR on the paper arm): on another machine the
+    paper arm's scaled with its bounds (m_L by payload_max / 60 kg, T_n by disturbance_max / 200 N m, F_c
+    and b by coulomb_max / 1000 N and viscous_max / 1e4 N s/m)."""
+    sd = PRIOR_SD
+    if not _arm_bounds(bounds):
+        sd = (sd[0] * bounds.payload_max / M_L_REF, sd[1] * bounds.disturbance_max / T_REF,
+              sd[2] * bounds.coulomb_max / FC_MAX, sd[3] * bounds.viscous_max / B_MAX)
+    if n == 3 and sd is PRIOR_SD:
+        return DEFAULT_PRIOR
+    return (sd[0],) + (sd[1],) * n + (sd[2],) * n + (sd[3],) * n
+
+
 class EstimatorGains(NamedTuple):
-    """The estimator's constants."""
+    """The estimator's constants (k = 1 + 3 n entries of theta on n joints)."""
 
     lam: float          # filter bandwidth [1/s]
-    P0: np.ndarray      # (10, 10) initial covariance
+    P0: np.ndarray      # (k, k) initial covariance
     forget: float       # forgetting rate [1/s] (0: none)
-    lo: np.ndarray      # (10,) bounds of theta
+    lo: np.ndarray      # (k,) bounds of theta
     hi: np.ndarray
     v_c: float          # Coulomb smoothing speed [m/s] (the nominal model's)
     dt: float           # sample period [s]
 
 
 class EstimatorState(NamedTuple):
-    """What the estimator integrates, advanced in place each sample."""
+    """What the estimator integrates, advanced in place each sample (k = 1 + 3 n, n joints)."""
 
-    theta: np.ndarray   # (10,) theta_u clamped to the bounds: what is given out
-    theta_u: np.ndarray  # (10,) the unconstrained least-squares estimate
-    P: np.ndarray       # (10, 10) covariance
-    filt: np.ndarray    # (7, 3) the filtered inputs (ROWS)
-    prev: np.ndarray    # (7, 3) the previous sample's inputs
-    info: np.ndarray    # (10, 10) sum of phi' phi over the samples (no prior, no forgetting)
+    theta: np.ndarray   # (k,) theta_u clamped to the bounds: what is given out
+    theta_u: np.ndarray  # (k,) the unconstrained least-squares estimate
+    P: np.ndarray       # (k, k) covariance
+    filt: np.ndarray    # (7, n) the filtered inputs (ROWS)
+    prev: np.ndarray    # (7, n) the previous sample's inputs
+    info: np.ndarray    # (k, k) sum of phi' phi over the samples (no prior, no forgetting)
     count: np.ndarray   # (1,) samples seen
 
 
-def estimator_gains(dt, lo, hi, v_c, lam=DEFAULT_LAMBDA, prior=DEFAULT_PRIOR, forget=0.0) -> EstimatorGains:
-    """Gains for the bounds lo, hi of [m_L, T_n1..3] (the friction bounds are FRICTION_MIN, FRICTION_MAX)."""
-    lo10 = np.concatenate([np.asarray(lo, float), FRICTION_MIN])
-    hi10 = np.concatenate([np.asarray(hi, float), FRICTION_MAX])
-    return EstimatorGains(float(lam), np.diag(np.asarray(prior, float) ** 2), float(forget), lo10, hi10,
-                          float(v_c), float(dt))
+def estimator_gains(dt, lo, hi, v_c, lam=DEFAULT_LAMBDA, prior=DEFAULT_PRIOR, forget=0.0,
+                    bounds=None) -> EstimatorGains:
+    """Gains for the bounds lo, hi of [m_L, T_n1..n] (n = len(lo) - 1; the friction bounds are
+    :func:`friction_bounds` of the machine's ``bounds``, FRICTION_MIN, FRICTION_MAX on the paper arm). The
+    default prior on another machine is :func:`default_prior`; a prior given must have 1 + 3 n entries."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    n = lo.shape[0] - 1
+    if prior is DEFAULT_PRIOR:
+        prior = default_prior(n, bounds)
+    prior = gain("ls_prior", prior, (1 + 3 * n,))
+    f_lo, f_hi = friction_bounds(n, bounds)
+    lo_k = np.concatenate([lo, f_lo])
+    hi_k = np.concatenate([hi, f_hi])
+    return EstimatorGains(float(lam), np.diag(prior ** 2), float(forget), lo_k, hi_k, float(v_c), float(dt))
 
 
-def ls_options(dt, lo, hi, v_c, payload_estimator, ls_lambda, ls_forgetting, ls_rate, ls_gate):
+def ls_options(dt, lo, hi, v_c, payload_estimator, ls_lambda, ls_forgetting, ls_rate, ls_gate, bounds=None):
     """The controllers' least-squares options checked: (use_ls, EstimatorGains, rate, gate), or a ValueError
-    naming the option."""
+    naming the option. On a machine other than the paper arm (its ``bounds``) the default rate scales with
+    payload_max / 60 kg and the default gate [kg/(N m)] with (payload_max / disturbance_max) / (60 / 200)."""
     choice("payload_estimator", payload_estimator, PAYLOAD_ESTIMATORS)
+    if not _arm_bounds(bounds):
+        if ls_rate is DEFAULT_LS_RATE:
+            ls_rate = DEFAULT_LS_RATE * bounds.payload_max / M_L_REF
+        if ls_gate is DEFAULT_LS_GATE:
+            ls_gate = DEFAULT_LS_GATE * (bounds.payload_max / bounds.disturbance_max) / (M_L_REF / T_REF)
     lam, forget, rate, gate = (gain(n, v, ()) for n, v in (("ls_lambda", ls_lambda), ("ls_forgetting", ls_forgetting),
                                                            ("ls_rate", ls_rate), ("ls_gate", ls_gate)))
     if not 0.0 < lam * dt < 1.0:
         raise ValueError(f"controller option ls_lambda must be in (0, 1/dt) = (0, {1 / dt:g}) 1/s; got {lam}")
-    return (payload_estimator == "ls", estimator_gains(dt, lo, hi, v_c, lam=lam, forget=forget), rate, gate)
+    return (payload_estimator == "ls", estimator_gains(dt, lo, hi, v_c, lam=lam, forget=forget, bounds=bounds),
+            rate, gate)
 
 
 def estimator_state(theta0, gains: EstimatorGains) -> EstimatorState:
-    """Start at [m_L, T_n1..3] = theta0 and no friction."""
-    theta = np.clip(np.concatenate([np.asarray(theta0, float), np.zeros(6)]), gains.lo, gains.hi)
-    return EstimatorState(theta, theta.copy(), gains.P0.copy(), np.zeros((ROWS, 3)), np.zeros((ROWS, 3)),
-                          np.zeros((N_THETA, N_THETA)), np.zeros(1))
+    """Start at [m_L, T_n1..n] = theta0 and no friction."""
+    theta0 = np.asarray(theta0, float)
+    n = theta0.shape[0] - 1
+    k = 1 + 3 * n
+    if gains.lo.shape != (k,):
+        raise ValueError(f"estimator_state: theta0 has {n + 1} entries ([m_L, T_n] of {n} joints) but the "
+                         f"estimator's bounds are for {(gains.lo.shape[0] - 1) // 3} joints")
+    theta = np.clip(np.concatenate([theta0, np.zeros(2 * n)]), gains.lo, gains.hi)
+    return EstimatorState(theta, theta.copy(), gains.P0.copy(), np.zeros((ROWS, n)), np.zeros((ROWS, n)),
+                          np.zeros((k, k)), np.zeros(1))
 
 
 @njit(cache=True)
 def regression_inputs(Mc, ML, Cc, CL, Gc, GL, dx, qd, P_L, v_c):
-    """(7, 3): p_c = Mc qd, p_L = ML qd, tau = dx/dq P_L, s_c = -Cc' qd + Gc, s_L = -CL' qd + GL,
+    """(7, n): p_c = Mc qd, p_L = ML qd, tau = dx/dq P_L, s_c = -Cc' qd + Gc, s_L = -CL' qd + GL,
     dx/dq tanh(xd/v_c), (dx/dq)^2 qd."""
-    out = np.empty((ROWS, 3))
-    for i in range(3):
+    n = qd.shape[0]
+    out = np.empty((ROWS, n))
+    for i in range(n):
         pc = 0.0
         pl = 0.0
         sc = 0.0
         sl = 0.0
-        for j in range(3):
+        for j in range(n):
             pc += Mc[i, j] * qd[j]
             pl += ML[i, j] * qd[j]
             sc += Cc[j, i] * qd[j]
@@ -169,26 +230,27 @@ def regression_inputs(Mc, ML, Cc, CL, Gc, GL, dx, qd, P_L, v_c):
 
 @njit(cache=True)
 def filtered_regression(g, state, x):
-    """Advance the filters with this sample's inputs x (7, 3); returns (y (3,), phi (3, 10))."""
+    """Advance the filters with this sample's inputs x (7, n); returns (y (n,), phi (n, 1 + 3 n))."""
     filt, prev = state.filt, state.prev
+    n = x.shape[1]
     if state.count[0] == 0.0:
         filt[:, :] = x
     else:
         a = g.lam * g.dt
-        for i in range(3):
+        for i in range(n):
             for r in range(2):      # p_c, p_L: forward Euler (consistent with lam (p - H[p]))
                 filt[r, i] += a * (prev[r, i] - filt[r, i])
             for r in range(2, ROWS):   # the others: trapezoidal sample means
                 filt[r, i] += a * (0.5 * (prev[r, i] + x[r, i]) - filt[r, i])
     prev[:, :] = x
-    y = np.empty(3)
-    phi = np.zeros((3, N_THETA))
-    for i in range(3):
+    y = np.empty(n)
+    phi = np.zeros((n, 1 + 3 * n))
+    for i in range(n):
         y[i] = filt[2, i] - g.lam * (x[0, i] - filt[0, i]) - filt[3, i]
         phi[i, 0] = g.lam * (x[1, i] - filt[1, i]) + filt[4, i]
         phi[i, 1 + i] = -1.0
-        phi[i, 4 + i] = filt[5, i]
-        phi[i, 7 + i] = filt[6, i]
+        phi[i, 1 + n + i] = filt[5, i]
+        phi[i, 1 + 2 * n + i] = filt[6, i]
     return y, phi
 
 
@@ -199,7 +261,8 @@ def estimator_update(g, state, Mc, ML, Cc, CL, Gc, GL, dx, qd, P_L):
     x = regression_inputs(Mc, ML, Cc, CL, Gc, GL, dx, qd, P_L, g.v_c)
     y, phi = filtered_regression(g, state, x)
     theta, theta_u, P = state.theta, state.theta_u, state.P
-    n = N_THETA
+    n = theta.shape[0]      # 1 + 3 nj parameters
+    nj = phi.shape[0]       # nj equations per sample
     if g.forget > 0.0:
         tr, tr0 = 0.0, 0.0
         for i in range(n):
@@ -207,48 +270,62 @@ def estimator_update(g, state, Mc, ML, Cc, CL, Gc, GL, dx, qd, P_L):
             tr0 += g.P0[i, i]
         if tr < tr0:
             P *= 1.0 + g.forget * g.dt
-    # the products in loops: 10 x 3 at most, where a BLAS call costs more than the arithmetic
-    PPhiT = np.zeros((n, 3))             # P phi'
+    # the products in loops: 10 x 3 on the paper arm, where a BLAS call costs more than the arithmetic.
+    # The sums over the nj equations start from their first term (the order of the paper arm's written-out
+    # sums a0 + a1 + a2)
+    PPhiT = np.zeros((n, nj))            # P phi'
     for i in range(n):
-        for r in range(3):
+        for r in range(nj):
             acc = 0.0
             for j in range(n):
                 acc += P[i, j] * phi[r, j]
             PPhiT[i, r] = acc
-    S = np.empty((3, 3))                 # I + phi P phi'
-    resid = np.empty(3)                  # y - phi theta_u
-    for r in range(3):
+    S = np.empty((nj, nj))               # I + phi P phi'
+    resid = np.empty(nj)                 # y - phi theta_u
+    for r in range(nj):
         acc = 0.0
         for j in range(n):
             acc += phi[r, j] * theta_u[j]
         resid[r] = y[r] - acc
-        for c in range(3):
+        for c in range(nj):
             acc = 0.0
             for j in range(n):
                 acc += phi[r, j] * PPhiT[j, c]
             S[r, c] = acc + (1.0 if r == c else 0.0)
-    Sinv = np.empty((3, 3))
-    e = np.zeros(3)
-    for j in range(3):
+    Sinv = np.empty((nj, nj))
+    e = np.zeros(nj)
+    for j in range(nj):
         e[:] = 0.0
         e[j] = 1.0
-        Sinv[:, j] = solve3(S, e)
-    K = np.empty((n, 3))                 # P phi' S^-1
+        Sinv[:, j] = solve(S, e)
+    K = np.empty((n, nj))                # P phi' S^-1
     for i in range(n):
-        for c in range(3):
-            K[i, c] = PPhiT[i, 0] * Sinv[0, c] + PPhiT[i, 1] * Sinv[1, c] + PPhiT[i, 2] * Sinv[2, c]
+        for c in range(nj):
+            acc = PPhiT[i, 0] * Sinv[0, c]
+            for r in range(1, nj):
+                acc += PPhiT[i, r] * Sinv[r, c]
+            K[i, c] = acc
     for i in range(n):
-        theta_u[i] += K[i, 0] * resid[0] + K[i, 1] * resid[1] + K[i, 2] * resid[2]
+        acc = K[i, 0] * resid[0]
+        for r in range(1, nj):
+            acc += K[i, r] * resid[r]
+        theta_u[i] += acc
     for i in range(n):                   # P -= K (P phi')', kept symmetric
         for j in range(i, n):
-            v = P[i, j] - (K[i, 0] * PPhiT[j, 0] + K[i, 1] * PPhiT[j, 1] + K[i, 2] * PPhiT[j, 2])
+            acc = K[i, 0] * PPhiT[j, 0]
+            for r in range(1, nj):
+                acc += K[i, r] * PPhiT[j, r]
+            v = P[i, j] - acc
             P[i, j] = v
             P[j, i] = v
         theta[i] = min(max(theta_u[i], g.lo[i]), g.hi[i])
     info = state.info
     for i in range(n):
         for j in range(n):
-            info[i, j] += phi[0, i] * phi[0, j] + phi[1, i] * phi[1, j] + phi[2, i] * phi[2, j]
+            acc = phi[0, i] * phi[0, j]
+            for r in range(1, nj):
+                acc += phi[r, i] * phi[r, j]
+            info[i, j] += acc
     state.count[0] += 1.0
 
 

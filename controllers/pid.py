@@ -31,6 +31,10 @@ feed back velocity through C_v x' qd. A high-passed (dynamic) pressure feedback 
 5 rad/s and was worse: it lets the swing overshoot at the stops.
 In the load case the swing's bore chamber reaches vapour pressure while braking the doubled inertia
 (meter-in cavitation): the fixed-gain PID under-brakes there and overshoots by ~3e-2 rad.
+
+On a machine of n joints each gain has n entries; the per-joint defaults there are n copies of the median
+of the paper arm's three (:class:`~controllers.common.JointOptions`). A rotary motor's chamber volumes are
+fixed (V1 = Vh1 + swept A1 x with swept = 0).
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ from numba import njit
 from hydroarc_mj.arm.dynamics import gravity_terms, mass_gravity_terms
 from hydroarc_mj.control.controller import Controller, Gain, Kernel, Measurement, NominalModel, no_theta
 
-from .common import triplet, valve_command
+from .common import JointOptions, joint_space, valve_command
 from .gain_sets import CommittedGains
 from .independent import cylinder_kinematics, fit_cylinders
 
@@ -84,14 +88,14 @@ class PIDState(NamedTuple):
 def pid_step(chain, fit, hyd, g, state, q, qd, P1, P2, ref):
     """One PID sample: returns u [V] and advances the integral in ``state`` in place.
 
-    ``ref`` (4, 3) is q_d and its first three derivatives at this sample. The payload-free nominal
+    ``ref`` (4, n) is q_d and its first three derivatives at this sample. The payload-free nominal
     model gives the force set point (the controller is not told the payload); the inertia
     feed-forward uses the diagonal of M only: no coupling model.
     """
     G = pid_feedforward(chain, q, ref[2], g.accel)
     integ = state.integ
     kp, ki, kd, kpress = g.kp, g.ki, g.kd, g.kpress
-    A1, A2, Vh1, Vh2 = hyd.A1, hyd.A2, hyd.Vh1, hyd.Vh2
+    A1, A2, Vh1, Vh2, sw = hyd.A1, hyd.A2, hyd.Vh1, hyd.Vh2, hyd.swept
     n = q.shape[0]
     x, xp, _ = cylinder_kinematics(q, fit)
     QL = np.empty(n)
@@ -99,8 +103,8 @@ def pid_step(chain, fit, hyd, g, state, q, qd, P1, P2, ref):
     for i in range(n):
         e[i] = ref[0, i] - q[i]
         v = ref[1, i] + kp[i] * e[i] + ki[i] * integ[i] + kd[i] * (ref[1, i] - qd[i])
-        V1 = Vh1[i] + A1[i] * x[i]
-        V2 = Vh2[i] - A2[i] * x[i]
+        V1 = Vh1[i] + sw[i] * A1[i] * x[i]     # (swept A1) x: exactly A1 x for a cylinder
+        V2 = Vh2[i] - sw[i] * A2[i] * x[i]
         Cv = A1[i] * A1[i] / V1 + A2[i] * A2[i] / V2
         PL = A1[i] * P1[i] - A2[i] * P2[i]
         dF = G[i] / xp[i] - PL
@@ -118,11 +122,12 @@ def pid_step(chain, fit, hyd, g, state, q, qd, P1, P2, ref):
     return u
 
 
-class PID(CommittedGains, Controller):
+class PID(CommittedGains, JointOptions, Controller):
     """Per-joint PID with velocity and gravity feed-forward and pressure feedback (module docstring).
 
-    Options (each one number or 3, swing/boom/stick): kp [1/s], ki [1/s^2], kd [-], kpress [1/s];
-    accel_ff (False: gravity feed-forward only).
+    Options (each one number or one per joint, swing/boom/stick on the paper arm): kp [1/s], ki [1/s^2],
+    kd [-], kpress [1/s]; accel_ff (False: gravity feed-forward only). On n != 3 joints each default is n
+    copies of the median of the paper arm's three.
     """
 
     name = "pid"
@@ -131,17 +136,26 @@ class PID(CommittedGains, Controller):
     # what hydroarc tune searches: every gain, per joint (kd from 0, on a linear scale)
     search_space = dict(kp=Gain(2.0, 200.0, size=3), ki=Gain(0.1, 5000.0, size=3), kd=Gain(0.0, 2.0, log=False, size=3),
                         kpress=Gain(1.0, 500.0, size=3))
+    defaults = dict(kp=DEFAULT_KP, ki=DEFAULT_KI, kd=DEFAULT_KD, kpress=DEFAULT_KPRESS)
+
+    @classmethod
+    def search_space_for(cls, nominal: NominalModel) -> dict[str, Gain]:
+        """:attr:`search_space` with every gain of n entries."""
+        return dict(cls.search_space) if nominal.n_joints == 3 else joint_space(cls.search_space, nominal.n_joints)
 
     def __init__(self, nominal: NominalModel, dt: float, kp=DEFAULT_KP, ki=DEFAULT_KI,
                  kd=DEFAULT_KD, kpress=DEFAULT_KPRESS, accel_ff: bool = True):
         super().__init__(nominal, dt)
-        self.gains = PIDGains(triplet("kp", kp), triplet("ki", ki, positive=False), triplet("kd", kd, positive=False),
-                              triplet("kpress", kpress, positive=False), 1.0 if accel_ff else 0.0, self.dt)
+        # the feed-forward is the analytic model's gravity and mass-matrix diagonal
+        self.init_joints(nominal)
+        self.gains = PIDGains(self.joint_numbers("kp", kp), self.joint_numbers("ki", ki, positive=False),
+                              self.joint_numbers("kd", kd, positive=False),
+                              self.joint_numbers("kpress", kpress, positive=False), 1.0 if accel_ff else 0.0, self.dt)
         self.hyd = nominal.hydraulics
-        self.fit = fit_cylinders(nominal.dynamics, nominal.joint_range)
+        self.fit = fit_cylinders(nominal.dynamics, nominal.joint_range, nominal.hydraulics.swept, self.joints)
 
     def reset(self, t: float, meas: Measurement) -> None:
-        self.state = PIDState(np.zeros(3))
+        self.state = PIDState(np.zeros(self.n))
 
     def kernel(self) -> Kernel:
         return Kernel(pid_step, no_theta, (self.nominal.dynamics.chain, self.fit, self.hyd, self.gains), self.state)

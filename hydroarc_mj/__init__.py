@@ -10,6 +10,7 @@ MuJoCo nor numba)::
 
     from hydroarc_mj import HydraulicArm, run_case
     r = run_case("load", "overparam")
+    excavator = HydraulicArm(machine="excavator", payload=1500.0)
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ PUBLIC = {
     "JOINT_NAMES": "hydroarc_mj.arm.params",
     "default_params": "hydroarc_mj.arm.params",
     "HydraulicArm": "hydroarc_mj.arm.plant",
+    "Machine": "hydroarc_mj.arm.machine",
+    "load_machine": "hydroarc_mj.arm.machine",
     "SimulationDiverged": "hydroarc_mj.arm.plant",
     "Controller": "hydroarc_mj.control.controller",
     "Kernel": "hydroarc_mj.control.controller",

@@ -93,7 +93,15 @@ def _add_study(sub) -> None:
                        description="Run the paper's study: per run .npz/.json/.rrd, summary.md/.csv/.json with "
                                    "the findings claim by claim, and the figures.")
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results)")
-    p.add_argument("--case", nargs="+", action="extend", choices=list(CASES), help="cases (default: all)")
+    from hydroarc_mj.run.cases import case_machines, machine_cases
+
+    machines = case_machines()
+    p.add_argument("--machine", default="arm", choices=machines,
+                   help="a shipped machine (default: arm, the paper's); its cases are scenarios/paper/ (the arm) "
+                        "or scenarios/<machine>/")
+    p.add_argument("--case", nargs="+", action="extend",
+                   choices=list(dict.fromkeys(c for m in machines for c in machine_cases(m))),
+                   help=f"cases (default: all of the machine's; the paper arm's: {', '.join(CASES)})")
     p.add_argument("--controller", nargs="+", action="extend", choices=registry.names(),
                    help="controllers (default: all registered)")
     p.add_argument("--duration", type=positive_float, default=None,
@@ -114,7 +122,8 @@ def _study(args) -> int:
 
     try:
         report = run_study(args.out, args.case, args.controller, args.duration, args.seed, args.jobs,
-                           args.overwrite, not args.no_record, gain_sets=args.gains, docs=args.docs)
+                           args.overwrite, not args.no_record, gain_sets=args.gains, docs=args.docs,
+                           machine=args.machine)
     except (OutputRefused, ValueError) as exc:
         print(f"hydroarc study: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -175,26 +184,45 @@ def _add_run(sub) -> None:
                    help="the controller's gain set (replaces the file's controller.gain_set; default: tuned "
                         "where the controller has it, else paper)")
     p.add_argument("--record", action="store_true", help="also write the Rerun recording <name>.rrd")
+    p.add_argument("--machine", default=None, metavar="NAME|MJCF",
+                   help="the machine to run on (replaces the file's plant.machine): a shipped machine (arm, "
+                        "excavator) or a machine's MJCF path; a case name is then that machine's case")
     p.set_defaults(func=_run)
 
 
-def scenario_path(text: str) -> Path:
-    """A scenario argument: a file, or the name of a paper case."""
-    from hydroarc_mj.run.cases import paper_case_file
+def scenario_path(text: str, machine: str | None = None) -> Path:
+    """A scenario argument: a file, or the name of a case of the paper arm (or of a shipped ``machine``)."""
+    from hydroarc_mj.run.cases import machine_cases, paper_case_file
 
     path = Path(text)
-    if path.exists() or path.suffix == ".toml" or text not in CASES:
+    if path.exists() or path.suffix == ".toml":
         return path
-    return paper_case_file(text)
+    try:
+        cases = machine_cases(machine or "arm")
+    except ValueError:
+        return path
+    return paper_case_file(text, machine or "arm") if text in cases else path
 
 
 def _run(args) -> int:
     from hydroarc_mj.run.build import run_scenario
     from hydroarc_mj.run.scenario import ScenarioError, load_scenario
 
-    path = scenario_path(args.scenario)
+    machine = args.machine
+    if machine is not None:
+        from hydroarc_mj.arm.machine import load_machine
+        from hydroarc_mj.run.scenario import machine_path
+
+        try:
+            load_machine(machine)
+        except ValueError as exc:
+            print(f"hydroarc run: --machine: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        machine = machine_path(machine, Path.cwd())
+    path = scenario_path(args.scenario, args.machine)
     overrides = {k: v for k, v in (("controller.name", args.controller), ("duration", args.duration),
-                                   ("seed", args.seed), ("controller.gain_set", args.gains)) if v is not None}
+                                   ("seed", args.seed), ("controller.gain_set", args.gains),
+                                   ("plant.machine", machine)) if v is not None}
     try:
         scenario = load_scenario(path, overrides)
         if scenario.controller.name is None:
@@ -280,6 +308,8 @@ def _add_sweep(sub) -> None:
     p.add_argument("--threads-per-worker", type=positive_int, default=1,
                    help="threads of each LocalCluster process (default 1); runs on threads go side by side")
     p.add_argument("--keep-arrays", action="store_true", help="also write each run's arrays to DIR/arrays/<run_id>.npz")
+    p.add_argument("--machine", default=None, metavar="NAME|MJCF",
+                   help="the machine of every run (replaces the base scenario's plant.machine)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_docs_option(p, "the sweep's error table", "sweep-<sweep file stem>")
     p.set_defaults(func=_sweep)
@@ -294,7 +324,7 @@ def _sweep(args) -> int:
               "--serial", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        sweep = load_sweep(args.sweep)
+        sweep = load_sweep(args.sweep, machine=args.machine)
     except ScenarioError as exc:
         print(f"hydroarc sweep: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -380,6 +410,8 @@ def _add_pictures(sub) -> None:
     p.add_argument("--npz", type=Path, help="write every view as arrays '<pose>_<layer>' to this .npz")
     p.add_argument("--size", type=pixels, default=RENDER_SIZE, help="WIDTHxHEIGHT of each view [px]")
     p.add_argument("--payload", type=float, default=0.0, help="payload [kg] (drawn when > 0)")
+    p.add_argument("--machine", default=None, metavar="NAME|MJCF",
+                   help="the machine to draw (default: the paper arm): a shipped machine's name or an MJCF path")
     p.set_defaults(func=_render)
     p = sub.add_parser("screenshot", help="a recording in Rerun's web viewer, in headless Chromium",
                        description="Serves RRD with rerun on loopback, opens it in headless Chromium and saves "
@@ -413,7 +445,10 @@ def _render(args) -> int:
     from hydroarc_mj.replay.look import NoGLContext, render_views, side_by_side
 
     try:
-        images = render_views(*args.size, payload=args.payload)
+        images = render_views(*args.size, payload=args.payload, machine=args.machine)
+    except ValueError as exc:   # an unknown machine
+        print(f"hydroarc render: --machine: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except NoGLContext as exc:
         print(f"hydroarc render: {exc}", file=sys.stderr)
         return EXIT_NO_GL
@@ -463,9 +498,13 @@ def _add_tune(sub) -> None:
     p.add_argument("--trials", type=positive_int, required=True, help="trial budget")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the sampler (default 0)")
+    p.add_argument("--machine", default="arm", metavar="NAME",
+                   help="a shipped machine whose no_load, load and noise cases are the training scenarios "
+                        "(default: arm, the paper's)")
     _add_cluster_options(p)
     p.add_argument("--update", type=Path, default=None,
-                   help="also merge the record into this gain file (e.g. controllers/tuned_gains.toml)")
+                   help="also merge the record into this gain file (controllers/tuned_gains.toml for the arm, "
+                        "controllers/tuned_gains.<machine>.toml for another machine)")
     p.set_defaults(func=_tune)
 
 
@@ -474,8 +513,11 @@ def _tune(args) -> int:
     from hydroarc_mj.experiments.tuning import TuningError, merge_record, search_space, tune
 
     try:
-        search_space(args.controller)
-    except TuningError as exc:
+        from hydroarc_mj.experiments.tuning import training_cases
+
+        training_cases(args.machine)
+        search_space(args.controller, args.machine)
+    except (TuningError, ValueError) as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if _out_is_a_file("tune", args.out):
@@ -483,7 +525,8 @@ def _tune(args) -> int:
     command = "hydroarc " + " ".join(a for a in args.argv if not a.startswith("--update") and a != str(args.update))
     try:
         with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
-            report = tune(args.controller, args.trials, args.out, args.seed, executor, command=command)
+            report = tune(args.controller, args.trials, args.out, args.seed, executor, command=command,
+                          machine=args.machine)
     except ExecutorError as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
@@ -552,7 +595,7 @@ def _add_check_machine(sub) -> None:
                                    "chamber volumes over the stroke and the holding pressures at home within the "
                                    "supply, and the analytic model against MuJoCo's (hydroarc_mj.verify.machine_check)."
                                    " Exit 2 on a problem, naming the actuator and the field.")
-    p.add_argument("machine", help="the machine's MJCF file, or the name of a shipped machine (arm)")
+    p.add_argument("machine", help="the machine's MJCF file, or the name of a shipped machine (arm, excavator)")
     p.set_defaults(func=_check_machine)
 
 

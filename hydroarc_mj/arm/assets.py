@@ -33,7 +33,7 @@ def _scenario_dir() -> Path:
 MJCF_DIR = _mjcf_dir()
 SCENARIO_DIR = _scenario_dir()
 ARM_XML = MJCF_DIR / "arm.xml"
-SCENE_XML = MJCF_DIR / "scene.xml"
+SCENE_XML = MJCF_DIR / "arm_scene.xml"   # the paper arm with a floor, lights and cameras
 HOME_KEY = "home"   # the keyframe holding the arm's rest pose
 MAX_TIMESTEP = 0.01   # [s] the plant steps a model is built with: (0, MAX_TIMESTEP]
 

@@ -27,12 +27,15 @@ import numpy as np
 from numba import njit
 
 from hydroarc_mj.arm.hydraulics import CylinderParam
+from hydroarc_mj.arm.linalg import det_adj_poly, solve
 from hydroarc_mj.arm.model import ModelIds, packed_params
 from hydroarc_mj.arm.params import ArmParams, default_params
 
 
 class Chain(NamedTuple):
-    """Arrays describing the arm (bodies: turret, boom, stick, payload; joints: swing, boom, stick)."""
+    """Arrays describing a machine's serial chain: its moving bodies (each a link of the chain, or
+    welded to one; the payload among them), its joints and its actuators (cylinders between two pins,
+    motors on a joint through a gear), in the model's order."""
 
     parent: np.ndarray     # (nb,) parent body index in this list, -1 = world
     pos: np.ndarray        # (nb, 3) body origin in the parent frame
@@ -44,11 +47,13 @@ class Chain(NamedTuple):
     jaxis: np.ndarray      # (nj, 3) joint axis in its body frame
     jpos: np.ndarray       # (nj, 3) joint anchor in its body frame
     affects: np.ndarray    # (nj, nb) 1.0 where joint j moves body b
-    pin_body: np.ndarray   # (ncyl, 2) body of base and rod pins, -1 = world
+    pin_body: np.ndarray   # (ncyl, 2) body of base and rod pins, -1 = world (a motor's: unused)
     pin_pos: np.ndarray    # (ncyl, 2, 3) pin positions in their body frames
-    L0: np.ndarray         # (ncyl,) pin distance at x = 0
+    L0: np.ndarray         # (ncyl,) pin distance at x = 0 (a motor's: 0)
     gravity: np.ndarray    # (3,) gravity vector
     payload: int           # index of the payload body
+    motor_joint: np.ndarray  # (ncyl,) the joint a motor drives, -1 for a cylinder
+    gear: np.ndarray         # (ncyl,) a motor's gear (its x is gear * q), 0 for a cylinder
 
 
 def _quat2mat(q):
@@ -57,17 +62,39 @@ def _quat2mat(q):
     return out.reshape(3, 3)
 
 
+def chain_bodies(m: mujoco.MjModel, ids: ModelIds) -> list[int]:
+    """The bodies the machine's joints move, in the model's order (a tree: each body's parent is the
+    world or an earlier one). A body moved by any other joint, or a loop-closing equality, is refused."""
+    joints = set(ids.joints.tolist())
+    other = [j for j in range(m.njnt) if j not in joints]
+    if other:
+        names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in other]
+        raise ValueError(f"the analytic model takes a serial chain of the machine's actuated joints; joint(s) "
+                         f"{names} are driven by no hydraulic actuator (a closed chain or a passive joint)")
+    if m.neq:
+        raise ValueError("the analytic model takes a serial chain; this machine has equality constraints "
+                         "(a closed chain)")
+    return [b for b in range(1, m.nbody) if _moved(m, b)]
+
+
+def _moved(m: mujoco.MjModel, b: int) -> bool:
+    while b != 0:
+        if m.body_jntnum[b] > 0:
+            return True
+        b = int(m.body_parentid[b])
+    return False
+
+
 def chain_from_model(m: mujoco.MjModel) -> Chain:
-    """Read the arm's kinematic and inertial description from a model compiled by ``build_model``."""
+    """Read a machine's kinematic and inertial description from a model compiled by ``build_model``: its
+    bodies, joints and actuators found by :class:`ModelIds` (no name but the payload's is assumed)."""
     ids = ModelIds(m)
-    names = ["turret", "boom", "stick", "payload"]
-    bids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in names]
+    bids = chain_bodies(m, ids)
+    if ids.payload not in bids:
+        raise ValueError("the payload body must be moved by the machine's joints")
     index = {b: k for k, b in enumerate(bids)}
     nb, nj = len(bids), len(ids.joints)
     parent = np.array([index.get(m.body_parentid[b], -1) for b in bids])
-    for k, b in enumerate(bids):
-        if parent[k] == -1 and m.body_parentid[b] != 0:
-            raise ValueError(f"body {names[k]} is not in the serial chain")
     pos = np.array([m.body_pos[b] for b in bids])
     rot = np.array([_quat2mat(m.body_quat[b]) for b in bids])
     mass = np.array([m.body_mass[b] for b in bids])
@@ -75,9 +102,6 @@ def chain_from_model(m: mujoco.MjModel) -> Chain:
     inertia = np.array([_quat2mat(m.body_iquat[b]) @ np.diag(m.body_inertia[b]) @ _quat2mat(m.body_iquat[b]).T
                         for b in bids])
     jbody = np.array([index[m.jnt_bodyid[j]] for j in ids.joints])
-    for j in ids.joints:
-        if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
-            raise ValueError("the analytic model supports hinge joints only")
     jaxis = np.array([m.jnt_axis[j] for j in ids.joints])
     jpos = np.array([m.jnt_pos[j] for j in ids.joints])
     affects = np.zeros((nj, nb))
@@ -88,80 +112,38 @@ def chain_from_model(m: mujoco.MjModel) -> Chain:
                 if a == jbody[j]:
                     affects[j, b] = 1.0
                 a = parent[a]
-    pin_body = np.zeros((len(ids.tendons), 2), dtype=np.int64)
-    pin_pos = np.zeros((len(ids.tendons), 2, 3))
+    nc = ids.n
+    pin_body = np.full((nc, 2), -1, dtype=np.int64)
+    pin_pos = np.zeros((nc, 2, 3))
+    fixed = None   # world positions of the sites, for pins on bodies that do not move
     for c, t in enumerate(ids.tendons):
-        adr, num = m.tendon_adr[t], m.tendon_num[t]
-        if num != 2 or any(m.wrap_type[adr + w] != mujoco.mjtWrap.mjWRAP_SITE for w in range(2)):
-            raise ValueError("each cylinder must be a spatial tendon between two sites")
+        if ids.motor[c]:
+            continue
+        adr = m.tendon_adr[t]
         for w in range(2):
             sid = m.wrap_objid[adr + w]
             body = m.site_bodyid[sid]
             pin_body[c, w] = index.get(body, -1)
-            if pin_body[c, w] == -1 and body != 0:
-                raise ValueError("cylinder pins must be on the world or on chain bodies")
-            pin_pos[c, w] = m.site_pos[sid]
+            if pin_body[c, w] >= 0 or body == 0:
+                pin_pos[c, w] = m.site_pos[sid]
+            else:
+                if fixed is None:
+                    d = mujoco.MjData(m)
+                    mujoco.mj_kinematics(m, d)
+                    fixed = d.site_xpos.copy()
+                pin_pos[c, w] = fixed[sid]
     L0 = packed_params(m, ids)[:, CylinderParam.L0].copy()
+    motor_joint = np.where(ids.motor, np.arange(nc), -1).astype(np.int64)
+    gear = np.where(ids.motor, ids.gear, 0.0)
     return Chain(parent, pos, rot, mass, com, inertia, jbody, jaxis, jpos, affects, pin_body,
-                 pin_pos, L0, np.array(m.opt.gravity), index[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "payload")])
+                 pin_pos, L0, np.array(m.opt.gravity), index[ids.payload], motor_joint, gear)
 
 
 # ----------------------------------------------------------------------------- small linear algebra
-# Scalar loops rather than ``@``: on 3x3 arrays numba's matmul calls BLAS, and in complex arithmetic
-# that call (plus the temporaries) costs more than the products themselves. Mixed float * complex
-# scalar products promote, so the chain's float arrays are read in place (no per-call casts).
-@njit(cache=True)
-def det3(A):
-    return (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
-            - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
-            + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
-
-
-@njit(cache=True)
-def adj3(A):
-    """Adjugate (transpose of the cofactor matrix): A adj(A) = det(A) I."""
-    B = np.empty((3, 3), dtype=A.dtype)
-    B[0, 0] = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
-    B[0, 1] = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
-    B[0, 2] = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
-    B[1, 0] = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
-    B[1, 1] = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
-    B[1, 2] = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
-    B[2, 0] = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
-    B[2, 1] = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
-    B[2, 2] = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return B
-
-
-@njit(cache=True)
-def solve3(A, b):
-    """x with A x = b for a 3x3 A: LU with partial pivoting, as LAPACK's gesv, without its call overhead.
-
-    A and b are not modified. An exactly singular A raises ZeroDivisionError (numba's error model);
-    the callers pass mass matrices plus positive diagonals, which are positive definite.
-    """
-    U = A.copy()
-    x = b.copy()
-    for col in range(3):
-        piv = col
-        for r in range(col + 1, 3):
-            if abs(U[r, col]) > abs(U[piv, col]):
-                piv = r
-        if piv != col:
-            for c in range(3):
-                U[col, c], U[piv, c] = U[piv, c], U[col, c]
-            x[col], x[piv] = x[piv], x[col]
-        for r in range(col + 1, 3):
-            f = U[r, col] / U[col, col]
-            for c in range(col + 1, 3):
-                U[r, c] -= f * U[col, c]
-            x[r] -= f * x[col]
-    for r in range(2, -1, -1):
-        s = x[r]
-        for c in range(r + 1, 3):
-            s -= U[r, c] * x[c]
-        x[r] = s / U[r, r]
-    return x
+# One implementation for any number of joints: hydroarc_mj.arm.linalg. solve3 and det_adj_terms (the
+# coefficients of |M| and adj M as polynomials in m_L, eq. 4) are its names of the paper arm's days.
+solve3 = solve
+det_adj_terms = det_adj_poly
 
 
 # ----------------------------------------------------------------------------- kinematics
@@ -354,8 +336,9 @@ def _body_terms(chain, R, p, w, o, Mc, ML, Gc, GL, dMc, dML, derivatives):
 
 
 @njit(cache=True, inline='always')
-def _cylinder_terms(chain, R, p, w, o, x, dx):
-    """Fill x = L(q) - L0 [m] and dx/dq (ncyl, nj) [m/rad]: dL/dq_k = d' (dp_rod - dp_base) / L."""
+def _cylinder_terms(chain, q, R, p, w, o, x, dx):
+    """Fill x = L(q) - L0 [m] and dx/dq (ncyl, nj) [m/rad]: dL/dq_k = d' (dp_rod - dp_base) / L; a motor's
+    x = gear q_j [rad] and dx/dq = gear e_j."""
     pin_body, pin_pos, affects, L0 = chain.pin_body, chain.pin_pos, chain.affects, chain.L0
     nc = L0.shape[0]
     nj = chain.jbody.shape[0]
@@ -363,6 +346,12 @@ def _cylinder_terms(chain, R, p, w, o, x, dx):
     pts = np.empty((2, 3), dtype=dt)
     dpts = np.empty((2, nj, 3), dtype=dt)
     for c in range(nc):
+        jm = chain.motor_joint[c]
+        if jm >= 0:
+            x[c] = chain.gear[c] * q[jm]
+            for k in range(nj):
+                dx[c, k] = chain.gear[c] if k == jm else 0.0
+            continue
         for e in range(2):
             b = pin_body[c, e]
             if b < 0:
@@ -469,7 +458,7 @@ def cylinder_geometry(chain, q):
     nj = chain.jbody.shape[0]
     x = np.empty(nc, dtype=q.dtype)
     dx = np.empty((nc, nj), dtype=q.dtype)
-    _cylinder_terms(chain, R, p, w, o, x, dx)
+    _cylinder_terms(chain, q, R, p, w, o, x, dx)
     return x, dx
 
 
@@ -494,43 +483,12 @@ def rigid_body_terms_dm(chain, q, qd):
     nj = chain.jbody.shape[0]
     x = np.empty(nc, dtype=q.dtype)
     dx = np.empty((nc, nj), dtype=q.dtype)
-    _cylinder_terms(chain, R, p, w, o, x, dx)
+    _cylinder_terms(chain, q, R, p, w, o, x, dx)
     return Mc, ML, christoffel_matrix(dMc, qd), christoffel_matrix(dML, qd), Gc, GL, x, dx, dMc, dML
 
 
-@njit(cache=True)
-def det_adj_terms(Mc, ML):
-    """Coefficients of |M| and adj M as polynomials in m_L (eq. 4).
-
-    Returns (I, Mbar): I = [Ic, Is1, Is2, Is3] with |M| = sum_i I[i] m_L^i, and Mbar (3,3,3) with
-    adj M = sum_i Mbar[i] m_L^i. Exact: det is cubic and adj quadratic in the entries of a 3x3.
-    """
-    I = np.zeros(4, dtype=Mc.dtype)
-    Mbar = np.zeros((3, 3, 3), dtype=Mc.dtype)
-    aC = adj3(Mc)
-    aL = adj3(ML)
-    aS = adj3(Mc + ML)
-    I[0] = det3(Mc)
-    # trace(aC ML) and trace(Mc aL)
-    t1 = 0.0 * I[0]
-    t2 = 0.0 * I[0]
-    for i in range(3):
-        for k in range(3):
-            t1 += aC[i, k] * ML[k, i]
-            t2 += Mc[i, k] * aL[k, i]
-    I[1] = t1
-    I[2] = t2
-    I[3] = det3(ML)
-    for i in range(3):
-        for j in range(3):
-            Mbar[0, i, j] = aC[i, j]
-            Mbar[1, i, j] = aS[i, j] - aC[i, j] - aL[i, j]
-            Mbar[2, i, j] = aL[i, j]
-    return I, Mbar
-
-
 class ArmDynamics:
-    """The analytic arm model (Drake habit: the equations are member functions over a parameter set).
+    """The analytic model of a machine (Drake habit: the equations are member functions over a parameter set).
 
     Built from a compiled model (:func:`chain_from_model`); the payload mass is an argument of
     every method, never read from the model, so the controllers can evaluate it at an estimate.

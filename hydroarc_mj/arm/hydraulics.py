@@ -75,6 +75,9 @@ class CylinderParam(IntEnum):
     relief_gain = 33        # [m^3/(s Pa)] relief flow per Pa above the setting; inf: ideal relief
     air_fraction = 34       # entrained air volume fraction at atmospheric pressure
     p_atm = 35              # [Pa] atmospheric pressure (absolute) of the air law
+    # 1 for a cylinder (its chamber volumes change with x), 0 for a rotary motor (fixed volumes: its x,
+    # the shaft angle, enters the pressure equations through the flow D xd only)
+    swept = 36
 
 
 class CylinderAct(IntEnum):
@@ -407,16 +410,16 @@ def uses_plant_effects(params) -> bool:
 
 
 def pack_params(params, L0, coulomb, timestep) -> np.ndarray:
-    """(3, N_CYLINDER_PARAMS) packed rows (:class:`CylinderParam`) from an ArmParams, the x = 0
+    """(n, N_CYLINDER_PARAMS) packed rows (:class:`CylinderParam`) from an ArmParams, the x = 0
     lengths L0 [m], the Coulomb friction levels [N] and the plant step [s] (for the spool's exact
     transition coefficients)."""
     P = CylinderParam
-    out = np.zeros((3, N_CYLINDER_PARAMS))
+    out = np.zeros((params.n, N_CYLINDER_PARAMS))
     order = spool_order(params)
     omega = spool_omega(params)
     derived = {P.TAG: TAG, P.L0: L0, P.coulomb: coulomb, P.n_act: N_BASE_ACT + order,
                P.extended: float(uses_plant_effects(params)), P.spool_order: order, P.spool_omega: omega,
-               P.spool_damping: params.valve_damping, P.spool_h: timestep, P.p_atm: P_ATM}
+               P.spool_damping: params.valve_damping, P.spool_h: timestep, P.p_atm: P_ATM, P.swept: params.swept}
     if order:
         coeffs = spool_coefficients(order, omega, params.valve_damping, timestep)
         for field, value in zip((P.spool_a11, P.spool_a12, P.spool_a21, P.spool_a22, P.spool_b1, P.spool_b2),

@@ -19,12 +19,17 @@ as tendon damping) and the rest pose; the TOML holds everything hydraulic::
     A2 = 1.0688e-3                 # field of the sections above in place of their default
     Vh1 = 5.2125e-4
     Vh2 = 8.7237e-4
+    [motors.swing_motor]           # one table per rotary motor (a `general` of class "motor" on a hinge)
+    displacement = 2.4e-5          # [m^3/rad] of the motor shaft; the gear is the actuator's MJCF gear
+    Vh1 = 2.0e-3                   # its fixed chamber (and line) volumes [m^3]
+    Vh2 = 2.0e-3
 
 :data:`FIELDS` says, for every field, its section, unit, whether an actuator may set its own value,
 and its range; a bad file is a :class:`HydraulicsFileError` naming the file, the actuator and the
 field (``arm.toml: cylinders.boom_cyl.A1: must be > 0 m^2; got -0.002``). :func:`read_hydraulics`
 returns the values as :class:`~hydroarc_mj.arm.params.ArmParams` fields, per-actuator ones as lists in
-the order of the MJCF's cylinder actuators.
+the order of the MJCF's hydraulic actuators (a motor's displacement as its A1 and A2: its torque at the
+shaft is displacement (P1 - P2), its chambers' volumes are fixed), and their kinds.
 """
 
 from __future__ import annotations
@@ -37,6 +42,9 @@ from pathlib import Path
 from typing import NamedTuple
 
 ACTUATOR_CLASS = "cylinder"   # the MJCF class of a hydraulic cylinder's actuator
+MOTOR_CLASS = "motor"         # the MJCF class of a rotary hydraulic motor's actuator
+#: the kinds of hydraulic actuator, each the MJCF class of its actuator and its table in the file
+KINDS = {ACTUATOR_CLASS: "cylinders", MOTOR_CLASS: "motors"}
 
 
 class Field(NamedTuple):
@@ -53,11 +61,12 @@ class Field(NamedTuple):
 
 #: every field of a hydraulics file (the ArmParams fields, each with its section, unit and range)
 FIELDS: dict[str, Field] = {
-    # per cylinder, in its own table only
+    # per cylinder or motor, in its own table only
     "A1": Field("cylinders", "m^2", True, 0.0, True),
     "A2": Field("cylinders", "m^2", True, 0.0, True),
-    "Vh1": Field("cylinders", "m^3", True, 0.0, True),
-    "Vh2": Field("cylinders", "m^3", True, 0.0, True),
+    "displacement": Field("motors", "m^3/rad", True, 0.0, True),
+    "Vh1": Field("cylinders", "m^3", True, 0.0, True, also="also in a motor's table: its fixed volume"),
+    "Vh2": Field("cylinders", "m^3", True, 0.0, True, also="also in a motor's table: its fixed volume"),
     # the oil and the supply
     "beta_e": Field("fluid", "Pa", False, 0.0, True),
     "P_vapour": Field("fluid", "Pa", False, None, False, 0.0, also="< Pr"),
@@ -69,7 +78,7 @@ FIELDS: dict[str, Field] = {
     "kq1": Field("valves", "m^3/(s sqrt(Pa) V)", True, 0.0, True),
     "kq2": Field("valves", "m^3/(s sqrt(Pa) V)", True, 0.0, True),
     # the seals and the stroke
-    "coulomb_friction": Field("seals", "N", True, 0.0),
+    "coulomb_friction": Field("seals", "N", True, 0.0, also="N m at a motor's shaft"),
     "viscous_friction": Field("seals", "N s/m", True, 0.0),
     "coulomb_velocity": Field("seals", "m/s", False, 0.0, True),
     "stroke_margin": Field("seals", "m", False, 0.0, True),
@@ -85,7 +94,13 @@ FIELDS: dict[str, Field] = {
     "relief_gain": Field("plant_effects", "m^3/(s Pa)", False, 0.0, True, also="inf: an ideal relief valve"),
     "air_fraction": Field("plant_effects", "1", False, 0.0, False, 1.0, True),
 }
-SECTIONS = tuple(dict.fromkeys(f.section for f in FIELDS.values()))
+#: the bounds the adaptive controllers project their estimates into (table [bounds]; what a designer knows of the
+#: machine, not hydraulics): name -> (unit, the paper arm's value, the default where a file gives none)
+BOUNDS = {"payload_max": ("kg", 60.0), "disturbance_max": ("N m", 200.0), "coulomb_max": ("N", 1000.0),
+          "viscous_max": ("N s/m", 1.0e4)}
+SECTIONS = tuple(dict.fromkeys(f.section for f in FIELDS.values())) + ("bounds",)
+#: what each kind's own table must give
+OWN_FIELDS = {"cylinders": ("A1", "A2", "Vh1", "Vh2"), "motors": ("displacement", "Vh1", "Vh2")}
 
 
 def bounds(name: str) -> str:
@@ -119,10 +134,17 @@ def hydraulics_file(mjcf: Path) -> Path:
     return Path(mjcf).with_suffix(".toml")
 
 
+def hydraulic_actuators(mjcf: Path) -> list[tuple[str, str]]:
+    """(name, kind) of the MJCF's hydraulic actuators (``general`` of class "cylinder" or "motor"), in
+    the model's order."""
+    root = ET.parse(mjcf).getroot()
+    return [(a.get("name"), a.get("class")) for a in root.iter("general")
+            if a.get("class") in KINDS and a.get("name")]
+
+
 def cylinder_actuators(mjcf: Path) -> list[str]:
     """The names of the MJCF's cylinder actuators (``general`` of class "cylinder"), in the model's order."""
-    root = ET.parse(mjcf).getroot()
-    return [a.get("name") for a in root.iter("general") if a.get("class") == ACTUATOR_CLASS and a.get("name")]
+    return [name for name, kind in hydraulic_actuators(mjcf) if kind == ACTUATOR_CLASS]
 
 
 def _error(path: Path, where: str, message: str) -> HydraulicsFileError:
@@ -148,10 +170,12 @@ def _checked(path: Path, where: str, name: str, value):
     return value
 
 
-def read_hydraulics(path: Path, actuators: list[str]) -> dict:
-    """The ArmParams fields from hydraulics file ``path`` for a machine whose cylinder actuators are
-    ``actuators`` (in the model's order): machine-wide fields as values, per-actuator fields as lists."""
+def read_hydraulics(path: Path, actuators: list) -> dict:
+    """The ArmParams fields from hydraulics file ``path`` for a machine whose hydraulic actuators are
+    ``actuators`` (in the model's order; names of cylinders, or (name, kind) pairs): machine-wide fields
+    as values, per-actuator fields as lists, and ``kinds`` (the kind of each actuator)."""
     path = Path(path)
+    actuators = [(a, ACTUATOR_CLASS) if isinstance(a, str) else tuple(a) for a in actuators]
     try:
         with open(path, "rb") as fh:
             raw = tomllib.load(fh)
@@ -165,7 +189,7 @@ def read_hydraulics(path: Path, actuators: list[str]) -> dict:
         raise _error(path, unknown[0], f"unknown table; the tables are {list(SECTIONS)}")
     values: dict = {}
     for section in SECTIONS:
-        if section == "cylinders":
+        if section in OWN_FIELDS or section == "bounds":
             continue
         table = raw.get(section, {})
         if not isinstance(table, dict):
@@ -177,41 +201,75 @@ def read_hydraulics(path: Path, actuators: list[str]) -> dict:
                 hint = f" (it belongs in [{f.section}])" if f is not None else ""
                 raise _error(path, f"{section}.{name}", f"unknown field{hint}; the fields of [{section}] are {here}")
             values[name] = _checked(path, f"{section}.{name}", name, value)
-    cylinders = raw.get("cylinders", {})
-    if not isinstance(cylinders, dict):
-        raise _error(path, "cylinders", "must hold one table per cylinder actuator")
-    extra = sorted(set(cylinders) - set(actuators))
-    if extra:
-        raise _error(path, f"cylinders.{extra[0]}", f"no cylinder actuator of that name in the MJCF; its cylinder "
-                                                   f"actuators are {actuators}")
+    tables = {}
+    for section, kind in ((t, k) for k, t in KINDS.items()):
+        given = raw.get(section, {})
+        if not isinstance(given, dict):
+            raise _error(path, section, f"must hold one table per {kind} actuator")
+        mine = [name for name, k in actuators if k == kind]
+        extra = sorted(set(given) - set(mine))
+        if extra:
+            raise _error(path, f"{section}.{extra[0]}", f"no {kind} actuator of that name in the MJCF; its {kind} "
+                                                       f"actuators are {mine}")
+        tables[section] = given
     per: dict[str, list] = {}
-    for act in actuators:
-        table = cylinders.get(act)
+    own_names = {n for names in OWN_FIELDS.values() for n in names}
+    for act, kind in actuators:
+        section = KINDS[kind]
+        table = tables[section].get(act)
         if not isinstance(table, dict):
-            raise _error(path, f"cylinders.{act}", "missing: every cylinder actuator of the MJCF needs its table "
-                                                   "(A1, A2, Vh1, Vh2 at least)")
+            raise _error(path, f"{section}.{act}", f"missing: every {kind} actuator of the MJCF needs its table "
+                                                   f"({', '.join(OWN_FIELDS[section])} at least)")
         for name in table:
             f = FIELDS.get(name)
-            where = f"cylinders.{act}.{name}"
-            if f is None:
-                raise _error(path, where, f"unknown field; an actuator may set "
-                                          f"{[n for n, g in FIELDS.items() if g.per_actuator]}")
+            where = f"{section}.{act}.{name}"
+            if f is None or (name in own_names and name not in OWN_FIELDS[section]):
+                may = [n for n, g in FIELDS.items() if g.per_actuator and (n not in own_names
+                                                                           or n in OWN_FIELDS[section])]
+                raise _error(path, where, f"unknown field; a {kind} may set {may}")
             if not f.per_actuator:
                 raise _error(path, where, f"is one value for the whole machine: set it in [{f.section}]")
+        for name in OWN_FIELDS[section]:
+            if name not in table:
+                raise _error(path, f"{section}.{act}.{name}", f"missing [{FIELDS[name].unit}]")
+        own = {n: _checked(path, f"{section}.{act}.{n}", n, table[n]) for n in OWN_FIELDS[section]}
+        if section == "motors":   # the shaft's torque D (P1 - P2) and flow D omega: A1 = A2 = D
+            own["A1"] = own["A2"] = own.pop("displacement")
         for name, f in FIELDS.items():
-            if not f.per_actuator:
+            if not f.per_actuator or name == "displacement":
                 continue
-            if name in table:
-                per.setdefault(name, []).append(_checked(path, f"cylinders.{act}.{name}", name, table[name]))
+            if name in own:
+                per.setdefault(name, []).append(own[name])
+            elif name in table:
+                per.setdefault(name, []).append(_checked(path, f"{section}.{act}.{name}", name, table[name]))
             elif name in values:
                 per.setdefault(name, []).append(values[name])
-            elif f.section == "cylinders":
-                raise _error(path, f"cylinders.{act}.{name}", f"missing [{f.unit}]")
     for name, v in per.items():
         if len(v) != len(actuators):   # a default for some actuators only cannot happen; kept as a guard
             raise _error(path, name, "must be given for every actuator or none")
         values[name] = v
+    values["kinds"] = tuple(kind for _, kind in actuators)
     return values
+
+
+def read_bounds(path: Path) -> dict:
+    """The ``[bounds]`` table of a hydraulics file: each of :data:`BOUNDS` (> 0; the paper arm's value where
+    the file gives none), or a HydraulicsFileError naming the field."""
+    path = Path(path)
+    with open(path, "rb") as fh:
+        table = tomllib.load(fh).get("bounds", {})
+    if not isinstance(table, dict):
+        raise _error(path, "bounds", "must be a table")
+    unknown = sorted(set(table) - set(BOUNDS))
+    if unknown:
+        raise _error(path, f"bounds.{unknown[0]}", f"unknown field; the fields of [bounds] are {list(BOUNDS)}")
+    out = {}
+    for name, (unit, default) in BOUNDS.items():
+        v = table.get(name, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not v > 0:
+            raise _error(path, f"bounds.{name}", f"must be a finite number > 0 {unit}; got {v!r}")
+        out[name] = float(v)
+    return out
 
 
 def located(exc: ValueError, path: Path) -> HydraulicsFileError:

@@ -16,9 +16,9 @@ __all__ = ["ARM_XML", "DEFAULT_TIMESTEP", "HOME_POSE", "MJCF_DIR", "SCENE_XML", 
            "check_payload", "check_step_stability", "compile_spec", "configure_model", "largest_stable_step",
            "min_chamber_volumes", "packed_params", "payload_geoms", "retracted_lengths", "set_payload"]
 
-CYLINDER_NAMES = tuple(f"{j}_cyl" for j in JOINT_NAMES)
+CYLINDER_NAMES = tuple(f"{j}_cyl" for j in JOINT_NAMES)   # the paper arm's
 PAYLOAD_BODY = "payload"
-MAX_PAYLOAD = 1000.0  # [kg]; far above the arm's capacity, only guards against typos
+MAX_PAYLOAD = 100000.0  # [kg]; far above any shipped machine (the excavator holds 2.7 t): guards against typos
 # Upper end of the chamber-pressure activation range: the range exists for its lower end (the
 # cavitation floor); no chamber comes near this.
 P_ACT_MAX = 1e9  # [Pa]
@@ -26,52 +26,174 @@ P_ACT_MAX = 1e9  # [Pa]
 DELAY_TOLERANCE = 1e-6
 
 
+def hydraulic_actuators(m: mujoco.MjModel) -> np.ndarray:
+    """Ids of the model's hydraulic actuators, in the model's order: every actuator with user dynamics and
+    a user bias (MJCF classes "cylinder" and "motor") on a tendon (a cylinder) or a hinge joint (a motor)."""
+    trn = (int(mujoco.mjtTrn.mjTRN_TENDON), int(mujoco.mjtTrn.mjTRN_JOINT))
+    return np.array([i for i in range(m.nu) if m.actuator_dyntype[i] == int(mujoco.mjtDyn.mjDYN_USER)
+                     and m.actuator_biastype[i] == int(mujoco.mjtBias.mjBIAS_USER)
+                     and int(m.actuator_trntype[i]) in trn], dtype=np.int64)
+
+
+def _path_joints(m: mujoco.MjModel, a: int, b: int) -> list[int]:
+    """The joints between bodies a and b in the kinematic tree (those that change their relative pose)."""
+    def chain(body):
+        out = [body]
+        while body != 0:
+            body = int(m.body_parentid[body])
+            out.append(body)
+        return out
+
+    ca, cb = chain(a), chain(b)
+    common = set(ca) & set(cb)
+    bodies = [x for x in ca + cb if x not in common]
+    return [j for j in range(m.njnt) if m.jnt_bodyid[j] in bodies]
+
+
+def cylinder_joint(m: mujoco.MjModel, tendon: int, name: str = "") -> int:
+    """The joint a cylinder drives: the one joint between the bodies of its two pins (ValueError if none
+    or several)."""
+    adr, num = m.tendon_adr[tendon], m.tendon_num[tendon]
+    if num != 2 or any(m.wrap_type[adr + w] != int(mujoco.mjtWrap.mjWRAP_SITE) for w in range(2)):
+        raise ValueError(f"cylinder {name!r}: its tendon must be a spatial tendon between two sites (its pins)")
+    bodies = [int(m.site_bodyid[m.wrap_objid[adr + w]]) for w in range(2)]
+    joints = _path_joints(m, *bodies)
+    if len(joints) != 1:
+        found = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joints]
+        raise ValueError(f"cylinder {name!r}: its pins must be on two bodies with exactly one joint between them "
+                         f"(the joint it drives); found {found or 'none'}")
+    return joints[0]
+
+
 class ModelIds:
-    """Ids looked up once by MJCF name (dm_control habit: no bare indices elsewhere)."""
+    """Ids of a machine's parts, found once in its compiled model (dm_control habit: no bare indices
+    elsewhere).
+
+    The machine's joints are those its hydraulic actuators drive (:func:`hydraulic_actuators`), in the
+    actuators' order: a motor's transmission joint, a cylinder's :func:`cylinder_joint`. Each must be a
+    hinge. Sensors ``q_<joint>``, ``qd_<joint>``, ``L_<joint>``, ``Ld_<joint>`` and ``tip_pos`` are read by
+    name (:func:`arm_spec` adds those a machine's MJCF lacks).
+    """
 
     def __init__(self, m: mujoco.MjModel):
         n = lambda t, s: mujoco.mj_name2id(m, t, s)
-        J, A, T, B, S, SE = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_ACTUATOR,
-                             mujoco.mjtObj.mjOBJ_TENDON, mujoco.mjtObj.mjOBJ_BODY,
-                             mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_SENSOR)
-        self.joints = np.array([n(J, j) for j in JOINT_NAMES])
+        J, A, B, S, SE = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_ACTUATOR, mujoco.mjtObj.mjOBJ_BODY,
+                          mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_SENSOR)
+        self.actuators = hydraulic_actuators(m)
+        if self.actuators.size == 0:
+            raise ValueError("the MJCF has no hydraulic actuator (a `general` of class \"cylinder\" on a spatial "
+                             "tendon, or of class \"motor\" on a hinge joint: docs/machines.md)")
+        self.actuator_names = tuple(mujoco.mj_id2name(m, A, int(a)) or f"actuator {a}" for a in self.actuators)
+        self.motor = np.array([m.actuator_trntype[a] == int(mujoco.mjtTrn.mjTRN_JOINT) for a in self.actuators],
+                              dtype=bool)
+        self.kinds = tuple("motor" if mo else "cylinder" for mo in self.motor)
+        self.tendons = np.array([-1 if mo else m.actuator_trnid[a, 0] for a, mo in zip(self.actuators, self.motor)],
+                                dtype=np.int64)
+        self.gear = np.array([m.actuator_gear[a, 0] for a in self.actuators])
+        self.joints = np.array([m.actuator_trnid[a, 0] if mo else cylinder_joint(m, t, name)
+                                for a, mo, t, name in zip(self.actuators, self.motor, self.tendons,
+                                                          self.actuator_names)], dtype=np.int64)
+        self.joint_names = tuple(mujoco.mj_id2name(m, J, int(j)) for j in self.joints)
+        for j, name, act in zip(self.joints, self.joint_names, self.actuator_names):
+            if m.jnt_type[j] != int(mujoco.mjtJoint.mjJNT_HINGE):
+                raise ValueError(f"actuator {act!r} drives joint {name!r}, which is not a hinge (hydroarc's machines "
+                                 f"are chains of hinge joints)")
+        if len(set(self.joints.tolist())) != len(self.joints):
+            pairs = dict(zip(self.actuator_names, self.joint_names))
+            raise ValueError(f"two hydraulic actuators drive the same joint: {pairs}")
         self.qpos = m.jnt_qposadr[self.joints]
         self.dof = m.jnt_dofadr[self.joints]
-        self.actuators = np.array([n(A, c) for c in CYLINDER_NAMES])
         self.actadr = m.actuator_actadr[self.actuators]
-        self.tendons = np.array([n(T, c) for c in CYLINDER_NAMES])
         self.payload = n(B, PAYLOAD_BODY)
+        if self.payload < 0:
+            raise ValueError(f"the MJCF has no body {PAYLOAD_BODY!r} (the payload: a point mass the plant sets)")
         self.tip = n(S, "tip")
 
         def sens(name):
             sid = n(SE, name)
+            if sid < 0:
+                raise ValueError(f"the MJCF has no sensor {name!r} (build the model with build_model(), which adds "
+                                 f"the sensors hydroarc reads)")
             adr, dim = m.sensor_adr[sid], m.sensor_dim[sid]
             return slice(adr, adr + dim)
 
-        self.sensor_q = np.r_[[sens(f"q_{j}").start for j in JOINT_NAMES]]
-        self.sensor_qd = np.r_[[sens(f"qd_{j}").start for j in JOINT_NAMES]]
-        self.sensor_L = np.r_[[sens(f"L_{j}").start for j in JOINT_NAMES]]
-        self.sensor_Ld = np.r_[[sens(f"Ld_{j}").start for j in JOINT_NAMES]]
+        self.sensor_q = np.r_[[sens(f"q_{j}").start for j in self.joint_names]]
+        self.sensor_qd = np.r_[[sens(f"qd_{j}").start for j in self.joint_names]]
+        self.sensor_L = np.r_[[sens(f"L_{j}").start for j in self.joint_names]]
+        self.sensor_Ld = np.r_[[sens(f"Ld_{j}").start for j in self.joint_names]]
         self.sensor_tip = sens("tip_pos")
-        for kind, names, arr in (("joint", JOINT_NAMES, self.joints), ("actuator", CYLINDER_NAMES, self.actuators),
-                                 ("tendon", CYLINDER_NAMES, self.tendons)):
-            missing = [nm for nm, i in zip(names, arr) if i < 0]
-            if missing:
-                raise ValueError(f"the MJCF has no {kind} {missing[0]!r} (hydroarc expects the {kind}s {list(names)})")
+
+    @property
+    def n(self) -> int:
+        return len(self.joints)
+
+
+def add_sensors(spec: mujoco.MjSpec) -> None:
+    """Add the sensors hydroarc reads that the spec lacks: ``q_<joint>``, ``qd_<joint>`` (joint position and
+    velocity), ``L_<joint>``, ``Ld_<joint>`` (a cylinder's tendon length and velocity, a motor's shaft angle
+    and speed) and ``tip_pos`` (site ``tip``, else the payload body)."""
+    have = {sen.name for sen in spec.sensors}
+    T, O = mujoco.mjtSensor, mujoco.mjtObj
+    with callbacks.for_compile():
+        ids = _plain_ids(spec.compile())
+    for joint, act, tendon in zip(ids["joints"], ids["actuators"], ids["tendons"]):
+        wanted = [(f"q_{joint}", T.mjSENS_JOINTPOS, O.mjOBJ_JOINT, joint),
+                  (f"qd_{joint}", T.mjSENS_JOINTVEL, O.mjOBJ_JOINT, joint)]
+        if tendon is None:
+            wanted += [(f"L_{joint}", T.mjSENS_ACTUATORPOS, O.mjOBJ_ACTUATOR, act),
+                       (f"Ld_{joint}", T.mjSENS_ACTUATORVEL, O.mjOBJ_ACTUATOR, act)]
+        else:
+            wanted += [(f"L_{joint}", T.mjSENS_TENDONPOS, O.mjOBJ_TENDON, tendon),
+                       (f"Ld_{joint}", T.mjSENS_TENDONVEL, O.mjOBJ_TENDON, tendon)]
+        for name, kind, objtype, objname in wanted:
+            if name not in have:
+                spec.add_sensor(name=name, type=kind, objtype=objtype, objname=objname)
+    if "tip_pos" not in have:
+        tip = spec.site("tip")
+        if tip is not None:
+            spec.add_sensor(name="tip_pos", type=T.mjSENS_FRAMEPOS, objtype=O.mjOBJ_SITE, objname="tip")
+        else:
+            spec.add_sensor(name="tip_pos", type=T.mjSENS_FRAMEPOS, objtype=O.mjOBJ_BODY, objname=PAYLOAD_BODY)
+
+
+def _plain_ids(m: mujoco.MjModel) -> dict:
+    """Names of the joints, actuators and (cylinders') tendons of a model compiled without sensors."""
+    acts = hydraulic_actuators(m)
+    if acts.size == 0:
+        raise ValueError("the MJCF has no hydraulic actuator (a `general` of class \"cylinder\" on a spatial "
+                         "tendon, or of class \"motor\" on a hinge joint: docs/machines.md)")
+    name = lambda t, i: mujoco.mj_id2name(m, t, int(i))
+    O = mujoco.mjtObj
+    out = {"joints": [], "actuators": [], "tendons": []}
+    for a in acts:
+        act = name(O.mjOBJ_ACTUATOR, a)
+        if m.actuator_trntype[a] == int(mujoco.mjtTrn.mjTRN_JOINT):
+            out["joints"].append(name(O.mjOBJ_JOINT, m.actuator_trnid[a, 0]))
+            out["tendons"].append(None)
+        else:
+            t = m.actuator_trnid[a, 0]
+            out["joints"].append(name(O.mjOBJ_JOINT, cylinder_joint(m, t, act)))
+            out["tendons"].append(name(O.mjOBJ_TENDON, t))
+        out["actuators"].append(act)
+    return out
 
 
 def tendon_lengths(m: mujoco.MjModel, ids: ModelIds, q) -> np.ndarray:
-    """The cylinders' pin distances [m] at joint angles q (kinematics only)."""
+    """The actuators' lengths at joint angles q (kinematics only): a cylinder's pin distance [m], a motor's
+    shaft angle gear * q [rad]."""
     d = mujoco.MjData(m)
     d.qpos[ids.qpos] = q
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
     mujoco.mj_tendon(m, d)
-    return d.ten_length[ids.tendons].copy()
+    out = np.where(ids.motor, 0.0, d.ten_length[np.maximum(ids.tendons, 0)])
+    out[ids.motor] = ids.gear[ids.motor] * np.asarray(q, float)[ids.motor]
+    return out
 
 
 def retracted_lengths(m: mujoco.MjModel, stroke_margin: float) -> np.ndarray:
-    """Pin distance at x = 0: the shortest length over each joint's range minus the margin.
+    """Each actuator's length at x = 0: a cylinder's shortest pin distance over its joint's range minus
+    the margin; 0 for a motor (x is its shaft angle).
 
     Each cylinder length depends on its own joint only and is monotonic over the range, so the
     shortest length is at one end of the range.
@@ -79,30 +201,53 @@ def retracted_lengths(m: mujoco.MjModel, stroke_margin: float) -> np.ndarray:
     ids = ModelIds(m)
     lo = m.jnt_range[ids.joints, 0]
     hi = m.jnt_range[ids.joints, 1]
-    return np.minimum(tendon_lengths(m, ids, lo), tendon_lengths(m, ids, hi)) - stroke_margin
+    out = np.minimum(tendon_lengths(m, ids, lo), tendon_lengths(m, ids, hi)) - stroke_margin
+    out[ids.motor] = 0.0
+    return out
+
+
+def stroke_ends(m: mujoco.MjModel, ids: ModelIds) -> np.ndarray:
+    """(n, 2) the actuators' length limits: a cylinder's end stops (tendon range), a motor's shaft angles
+    at its joint's range."""
+    out = np.zeros((ids.n, 2))
+    cyl = ~ids.motor
+    out[cyl] = m.tendon_range[ids.tendons[cyl]]
+    rng = m.jnt_range[ids.joints[ids.motor]]
+    g = ids.gear[ids.motor][:, None]
+    out[ids.motor] = np.sort(g * rng, axis=1)
+    return out
 
 
 def arm_spec(params: ArmParams | None = None, xml_path: str | Path = SCENE_XML,
              timestep: float | None = None) -> mujoco.MjSpec:
-    """The arm's MJCF as an MjSpec, its cylinder actuators shaped for hydroarc's parameters.
+    """A machine's MJCF as an MjSpec, its hydraulic actuators shaped for hydroarc's parameters.
 
-    Each cylinder actuator gets room for its packed parameter row (:class:`~hydroarc_mj.arm.hydraulics.CylinderParam`)
-    as user data, the control range +-u_max, its number of activations (P1, P2, the cavitation volume and
-    the spool states: :class:`~hydroarc_mj.arm.hydraulics.CylinderAct`) and the activation range from the
-    vapour pressure up (to the relief setting for an ideal relief valve); with a valve delay, MuJoCo's
-    actuator delay line for the plant step ``timestep`` (default: the MJCF's). The XML itself holds none
-    of these.
+    The sensors hydroarc reads are added where the MJCF lacks them (:func:`add_sensors`). Each hydraulic
+    actuator (a cylinder or a motor) gets room for its packed parameter row
+    (:class:`~hydroarc_mj.arm.hydraulics.CylinderParam`) as user data, the control range +-u_max, its
+    number of activations (P1, P2, the cavitation volume and the spool states:
+    :class:`~hydroarc_mj.arm.hydraulics.CylinderAct`) and the activation range from the vapour pressure up
+    (to the relief setting for an ideal relief valve); with a valve delay, MuJoCo's actuator delay line
+    for the plant step ``timestep`` (default: the MJCF's). The XML itself holds none of these.
     """
     params = default_params() if params is None else params
     spec = mujoco.MjSpec.from_file(str(xml_path))
+    add_sensors(spec)
     spec.nuser_actuator = N_CYLINDER_PARAMS
     h = spec.option.timestep if timestep is None else float(timestep)
     n_delay = _delay_steps(params.valve_delay, h)
     ideal_relief = params.relief_pressure > 0 and params.relief_gain == np.inf
-    for name in CYLINDER_NAMES:
-        act = spec.actuator(name)
-        if act is None:
-            raise ValueError(f"{xml_path}: no actuator {name!r}")
+    acts = [a for a in spec.actuators if a.dyntype == mujoco.mjtDyn.mjDYN_USER
+            and a.biastype == mujoco.mjtBias.mjBIAS_USER and a.trntype in (mujoco.mjtTrn.mjTRN_TENDON,
+                                                                           mujoco.mjtTrn.mjTRN_JOINT)]
+    if len(acts) != params.n:
+        raise ValueError(f"{Path(xml_path).name}: {len(acts)} hydraulic actuators {[a.name for a in acts]}, but the "
+                         f"parameters are for {params.n} (kinds {list(params.kinds)})")
+    for act, kind in zip(acts, params.kinds):
+        is_motor = act.trntype == mujoco.mjtTrn.mjTRN_JOINT
+        if is_motor != (kind == "motor"):
+            raise ValueError(f"actuator {act.name!r} is a {'motor' if is_motor else 'cylinder'} in the MJCF but a "
+                             f"{kind} in the parameters")
         act.ctrllimited = True
         act.ctrlrange = (-params.u_max, params.u_max)
         act.actdim = N_BASE_ACT + spool_order(params)
@@ -142,7 +287,10 @@ def configure_model(m: mujoco.MjModel, params: ArmParams | None = None, payload:
     m.actuator_user[ids.actuators] = pack_params(params, retracted_lengths(m, params.stroke_margin),
                                                  params.coulomb_friction, m.opt.timestep)
     if params.viscous_friction is not None:
-        m.tendon_damping[ids.tendons] = params.viscous_friction
+        cyl = ~ids.motor
+        m.tendon_damping[ids.tendons[cyl]] = params.viscous_friction[cyl]
+        # a motor's viscous friction [N m s/rad] at its shaft is gear^2 times that at its joint
+        m.dof_damping[ids.dof[ids.motor]] = params.viscous_friction[ids.motor] * ids.gear[ids.motor] ** 2
     check_step_stability(m, params, ids)
     set_payload(m, payload)
     return m
@@ -168,15 +316,17 @@ def _delay_steps(delay: float, h: float) -> int:
 
 
 def min_chamber_volumes(m: mujoco.MjModel, params: ArmParams, ids: ModelIds | None = None) -> np.ndarray:
-    """(3, 2) smallest bore- and rod-side volumes [m^3] over the stroke between the end stops."""
+    """(n, 2) smallest bore- and rod-side volumes [m^3] over the stroke between the end stops (a motor's:
+    its fixed volumes)."""
     ids = ModelIds(m) if ids is None else ids
     L0 = m.actuator_user[ids.actuators, CylinderParam.L0]
-    lo, hi = m.tendon_range[ids.tendons].T
-    return np.c_[params.Vh1 + params.A1 * (lo - L0), params.Vh2 - params.A2 * (hi - L0)]
+    lo, hi = stroke_ends(m, ids).T
+    sw = params.swept
+    return np.c_[params.Vh1 + sw * params.A1 * (lo - L0), params.Vh2 - sw * params.A2 * (hi - L0)]
 
 
 def largest_stable_step(m: mujoco.MjModel, params: ArmParams, ids: ModelIds | None = None) -> np.ndarray:
-    """(3,) largest plant step [s] for which the explicit step of the leakage and relief flows is stable.
+    """(n,) largest plant step [s] for which the explicit step of the leakage and relief flows is stable.
 
     With the rod still, those flows make the chamber pressures a linear system dP/dt = -K P,
     K = beta_e [[(C_i + C_e + g) / V1, -C_i / V1], [-C_i / V2, (C_i + C_e + g) / V2]] (C_i, C_e the
@@ -185,6 +335,7 @@ def largest_stable_step(m: mujoco.MjModel, params: ArmParams, ids: ModelIds | No
     bounded by its value at the smallest volumes over the stroke; entrained air only lowers the bulk
     modulus. inf where none of those flows is on.
     """
+    ids = ModelIds(m) if ids is None else ids
     g = params.relief_gain if (params.relief_pressure > 0 and params.relief_gain < np.inf) else 0.0
     Ci = params.leakage_internal
     diag = Ci + params.leakage_external + g
@@ -198,6 +349,7 @@ def largest_stable_step(m: mujoco.MjModel, params: ArmParams, ids: ModelIds | No
 def check_step_stability(m: mujoco.MjModel, params: ArmParams, ids: ModelIds | None = None) -> None:
     """ValueError naming the leakage/relief fields that make this model's plant step unstable."""
     h = m.opt.timestep
+    ids = ModelIds(m) if ids is None else ids
     h_max = largest_stable_step(m, params, ids)
     bad = np.flatnonzero(h_max < h)
     if bad.size:
@@ -207,7 +359,7 @@ def check_step_stability(m: mujoco.MjModel, params: ArmParams, ids: ModelIds | N
                   f"relief_gain = {params.relief_gain}" if params.relief_pressure > 0 and params.relief_gain < np.inf
                   else ""]
         raise ValueError(f"ArmParams {', '.join(f for f in fields if f)} [m^3/(s Pa)]: the explicit pressure step "
-                         f"is stable only for a plant step <= {h_max[i]:.4g} s (cylinder {CYLINDER_NAMES[i]}); "
+                         f"is stable only for a plant step <= {h_max[i]:.4g} s (actuator {ids.actuator_names[i]}); "
                          f"the plant step is {h} s. Use a smaller step or smaller coefficients.")
 
 
@@ -236,7 +388,7 @@ def set_payload(m: mujoco.MjModel, payload: float) -> None:
 
 
 def packed_params(m: mujoco.MjModel, ids: ModelIds | None = None) -> np.ndarray:
-    """(3, N_CYLINDER_PARAMS) packed hydraulic parameter rows (CylinderParam) as stored in a compiled model."""
+    """(n, N_CYLINDER_PARAMS) packed hydraulic parameter rows (CylinderParam) as stored in a compiled model."""
     ids = ModelIds(m) if ids is None else ids
     if m.nuser_actuator < N_CYLINDER_PARAMS or np.any(m.actuator_user[ids.actuators, CylinderParam.TAG] == 0):
         raise ValueError("this model has no hydroarc cylinder parameters: compile it with build_model()")

@@ -396,7 +396,7 @@ def act_dyn_at(m, d, i, lay):
     act = _row(d, lay.d_act, adr)
     act_dot = _row(d, lay.d_act_dot, adr)
     h = _load_f64(m + lay.m_timestep)
-    x = _f64(_row(d, lay.d_length, out), 0) - prm[P.L0]
+    x = (_f64(_row(d, lay.d_length, out), 0) - prm[P.L0]) * prm[P.swept]   # a motor's volumes are fixed
     xd = _f64(_row(d, lay.d_velocity, out), 0)
     P1 = _f64(act, A.P1)
     P2 = _f64(act, A.P2)

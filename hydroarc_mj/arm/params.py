@@ -16,9 +16,18 @@ from pathlib import Path
 import numpy as np
 
 from hydroarc_mj.arm.assets import ARM_XML
-from hydroarc_mj.arm.hydraulics_file import FIELDS, cylinder_actuators, hydraulics_file, located, read_hydraulics
+from hydroarc_mj.arm.hydraulics_file import (
+    ACTUATOR_CLASS,
+    FIELDS,
+    KINDS,
+    hydraulic_actuators,
+    hydraulics_file,
+    located,
+    read_hydraulics,
+)
 
 PARAM_FILE = hydraulics_file(ARM_XML)   # mjcf/arm.toml
+#: the paper arm's joints (its MJCF's; another machine's come from its own: Machine.joints)
 N_JOINTS = 3
 JOINT_NAMES = ("swing", "boom", "stick")
 
@@ -35,15 +44,16 @@ PLANT_EFFECT_FIELDS = ("valve_bandwidth_hz", "valve_damping", "valve_model", "va
 P_ATM = 101325.0  # [Pa] atmospheric pressure (absolute) of the entrained-air law (as hydraulics.P_ATM)
 
 
-def _as_triplet(name: str, value) -> np.ndarray:
+def _per_actuator(name: str, value, n: int) -> np.ndarray:
+    """``value`` as a read-only (n,) float array (a scalar: the same for every actuator)."""
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"ArmParams.{name} must be {N_JOINTS} numbers (swing, boom, stick); got {value!r}") from None
+        raise ValueError(f"ArmParams.{name} must be {n} numbers (one per actuator); got {value!r}") from None
     if arr.shape == ():
-        arr = np.full(N_JOINTS, float(arr))
-    if arr.shape != (N_JOINTS,):
-        raise ValueError(f"ArmParams.{name} must have {N_JOINTS} values (swing, boom, stick); got shape {arr.shape}")
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"ArmParams.{name} must have {n} values (one per actuator); got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"ArmParams.{name} must be finite; got {arr.tolist()}")
     arr.setflags(write=False)
@@ -52,12 +62,15 @@ def _as_triplet(name: str, value) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class ArmParams:
-    """Hydraulic parameters of the three cylinders and their valves (SI units, gauge pressures).
+    """Hydraulic parameters of a machine's actuators and their valves (SI units, gauge pressures).
 
-    Per-cylinder fields are arrays of 3, ordered (swing, boom, stick). ``coulomb_friction`` [N] is the
+    Per-actuator fields are arrays of n, in the order of the MJCF's hydraulic actuators (the paper arm:
+    swing, boom, stick); ``kinds`` says which is a cylinder and which a rotary motor (default: every one a
+    cylinder). A motor's A1 = A2 is its displacement [m^3/rad], Vh1 and Vh2 its fixed chamber volumes, its
+    friction levels act at its shaft [N m]. ``coulomb_friction`` [N] is the
     seal friction level, applied as the smooth law Fc tanh(xd / coulomb_velocity) (see
     ``hydraulics.seal_friction``). ``viscous_friction`` [N s/m] defaults to ``None``, meaning "as in
-    the MJCF" (tendon ``damping``); give 3 values to override it.
+    the MJCF" (tendon ``damping``); give one value per cylinder to override it.
 
     The optional plant effects (defaults: off, the paper's model) are the fields from
     ``valve_bandwidth_hz`` on: servo-valve spool dynamics (``valve_bandwidth_hz`` [Hz], 0 = ideal
@@ -95,10 +108,22 @@ class ArmParams:
     relief_pressure: float = 0.0
     relief_gain: float = 1.0e-9
     air_fraction: float = 0.0
+    kinds: tuple[str, ...] | None = None
 
     def __post_init__(self):
+        if self.kinds is None:   # every actuator a cylinder, as many as A1 has values
+            try:
+                n = np.asarray(self.A1, dtype=float).size
+            except (TypeError, ValueError):
+                raise ValueError(f"ArmParams.A1 must be numbers (one per actuator); got {self.A1!r}") from None
+            kinds = (ACTUATOR_CLASS,) * n
+        else:
+            kinds = tuple(self.kinds)
+        if not kinds or any(k not in KINDS for k in kinds):
+            raise ValueError(f"ArmParams.kinds must be one of {list(KINDS)} per actuator; got {self.kinds!r}")
+        object.__setattr__(self, "kinds", kinds)
         for name in _PER_CYLINDER:
-            arr = _as_triplet(name, getattr(self, name))
+            arr = self._per_actuator(name, getattr(self, name))
             if np.any(arr <= 0):
                 raise ValueError(f"ArmParams.{name} must be > 0 for every cylinder; got {arr.tolist()}")
             object.__setattr__(self, name, arr)
@@ -121,13 +146,26 @@ class ArmParams:
         for name in ("coulomb_friction", "viscous_friction"):
             value = getattr(self, name)
             if value is None and name == "coulomb_friction":
-                raise ValueError("ArmParams.coulomb_friction must be 3 levels >= 0 [N]; got None")
+                raise ValueError(f"ArmParams.coulomb_friction must be {self.n} levels >= 0 [N]; got None")
             if value is not None:
-                arr = _as_triplet(name, value)
+                arr = self._per_actuator(name, value)
                 if np.any(arr < 0):
                     raise ValueError(f"ArmParams.{name} must be >= 0; got {arr.tolist()}")
                 object.__setattr__(self, name, arr)
         self._check_effects()
+
+    @property
+    def n(self) -> int:
+        """The number of hydraulic actuators (one per joint)."""
+        return len(self.kinds)
+
+    @property
+    def swept(self) -> np.ndarray:
+        """(n,) 1.0 for a cylinder (V1 = Vh1 + A1 x), 0.0 for a motor (fixed volumes)."""
+        return np.array([1.0 if k == ACTUATOR_CLASS else 0.0 for k in self.kinds])
+
+    def _per_actuator(self, name: str, value) -> np.ndarray:
+        return _per_actuator(name, value, len(self.kinds))
 
     def _check_effects(self) -> None:
         """Validate the optional plant effects (those that need the plant step: model.build_model)."""
@@ -141,7 +179,7 @@ class ArmParams:
                 raise ValueError(f"ArmParams.{name} must be finite; got {value}")
             object.__setattr__(self, name, value)
         for name in _EFFECT_PER_CYLINDER:
-            arr = _as_triplet(name, getattr(self, name))
+            arr = self._per_actuator(name, getattr(self, name))
             if np.any(arr < 0):
                 raise ValueError(f"ArmParams.{name} must be >= 0 [m^3/(s Pa)] for every cylinder; got {arr.tolist()}")
             object.__setattr__(self, name, arr)
@@ -182,12 +220,12 @@ class ArmParams:
 
     @classmethod
     def from_file(cls, path: str | Path = PARAM_FILE, **overrides) -> ArmParams:
-        """Read a machine's hydraulics file (:mod:`~hydroarc_mj.arm.hydraulics_file`; its cylinder
+        """Read a machine's hydraulics file (:mod:`~hydroarc_mj.arm.hydraulics_file`; its hydraulic
         actuators are those of the MJCF with the same stem beside it, else of the paper arm's);
         keyword arguments override single fields."""
         path = Path(path)
         mjcf = path.with_suffix(".xml")
-        flat = read_hydraulics(path, cylinder_actuators(mjcf if mjcf.is_file() else ARM_XML))
+        flat = read_hydraulics(path, hydraulic_actuators(mjcf if mjcf.is_file() else ARM_XML))
         _check_names(overrides, "ArmParams.from_file: unknown parameter(s)")
         flat.update(overrides)
         missing = sorted(set(required_field_names()) - set(flat))
@@ -215,7 +253,7 @@ class ArmParams:
         out = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            out[f.name] = v.tolist() if isinstance(v, np.ndarray) else v
+            out[f.name] = v.tolist() if isinstance(v, np.ndarray) else list(v) if isinstance(v, tuple) else v
         return out
 
 

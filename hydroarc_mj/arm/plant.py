@@ -11,8 +11,9 @@ from numba import njit
 from hydroarc_mj.arm import callbacks
 from hydroarc_mj.arm.dynamics import ArmDynamics
 from hydroarc_mj.arm.hydraulics import CylinderAct, spool_order
-from hydroarc_mj.arm.model import HOME_POSE, ModelIds, build_model, set_payload
-from hydroarc_mj.arm.params import JOINT_NAMES, ArmParams, default_params
+from hydroarc_mj.arm.machine import Machine, load_machine
+from hydroarc_mj.arm.model import ModelIds, set_payload
+from hydroarc_mj.arm.params import ArmParams
 
 
 class NativePlant(NamedTuple):
@@ -31,11 +32,11 @@ class NativePlant(NamedTuple):
     qvel: np.ndarray
     actuator_force: np.ndarray
     warning_number: np.ndarray  # view of d->warning[i].number (int32)
-    sensor_idx: np.ndarray      # (6,) sensordata indices of q then qd
-    act_idx: np.ndarray         # (6,) act indices of P1 then P2
-    v_cav_idx: np.ndarray       # (3,) act indices of the cavitation volumes
-    spool_idx: np.ndarray       # (3,) act indices of the spool positions; empty (0,) for an ideal valve
-    actuators: np.ndarray       # (3,) the cylinder actuators (ctrl and actuator_force indices)
+    sensor_idx: np.ndarray      # (2n,) sensordata indices of q then qd
+    act_idx: np.ndarray         # (2n,) act indices of P1 then P2
+    v_cav_idx: np.ndarray       # (n,) act indices of the cavitation volumes
+    spool_idx: np.ndarray       # (n,) act indices of the spool positions; empty (0,) for an ideal valve
+    actuators: np.ndarray       # (n,) the hydraulic actuators (ctrl and actuator_force indices)
     warn_idx: np.ndarray        # the warnings that mean divergence
 
 
@@ -48,14 +49,14 @@ class SimulationDiverged(RuntimeError):
                                      f"act (P1, P2, V_cav[, spool] per cylinder) = {self.act}"))
 
 
-def check_command(u, n_joints: int = 3) -> np.ndarray:
-    """A valve command as a (3,) float array, or a ValueError naming what is wrong."""
+def check_command(u, n_joints: int = 3, joints: tuple[str, ...] = ("swing", "boom", "stick")) -> np.ndarray:
+    """A valve command as a (n,) float array, or a ValueError naming what is wrong."""
     try:
         arr = np.asarray(u, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"valve command u must be {n_joints} numbers (volts); got {u!r}") from None
     if arr.shape != (n_joints,):
-        raise ValueError(f"valve command u must have shape ({n_joints},) (swing, boom, stick volts); "
+        raise ValueError(f"valve command u must have shape ({n_joints},) ({', '.join(joints)} volts); "
                          f"got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"valve command u must be finite; got {arr.tolist()}")
@@ -98,7 +99,8 @@ def holding_pressures(force, params: ArmParams):
 
 
 class HydraulicArm:
-    """Three-cylinder hydraulic arm on MuJoCo.
+    """A hydraulic machine on MuJoCo (default: the paper's three-cylinder arm; ``machine=`` a shipped
+    machine's name, an MJCF path or a :class:`~hydroarc_mj.arm.machine.Machine`).
 
     >>> arm = HydraulicArm(payload=0.0)
     >>> arm.reset(q=(0.0, 0.0, -1.57))    # at rest, pressures that hold the arm there
@@ -109,13 +111,17 @@ class HydraulicArm:
     True
     """
 
-    def __init__(self, payload: float = 0.0, params: ArmParams | None = None, timestep: float | None = None):
-        self.params = default_params() if params is None else params
+    def __init__(self, payload: float = 0.0, params: ArmParams | None = None, timestep: float | None = None,
+                 machine: str | Machine | None = None):
+        self.machine = load_machine(machine)
+        self.params = self.machine.params() if params is None else params
         if not isinstance(self.params, ArmParams):
             raise ValueError(f"params must be an ArmParams; got {type(self.params).__name__}")
-        self.model = build_model(self.params, payload=payload, timestep=timestep)
+        self.model = self.machine.build(self.params, payload=payload, timestep=timestep)
         self.data = mujoco.MjData(self.model)
         self.ids = ModelIds(self.model)
+        self.joint_names = self.ids.joint_names
+        self.n = self.ids.n
         # q, qd (sensors) and P1, P2 (activations) gathered by one index each per sample
         self._sensor_idx = np.concatenate([self.ids.sensor_q, self.ids.sensor_qd])
         self._act_idx = np.concatenate([self.ids.actadr + CylinderAct.P1, self.ids.actadr + CylinderAct.P2])
@@ -146,17 +152,20 @@ class HydraulicArm:
         return float(self.model.opt.timestep)
 
     # ------------------------------------------------------------------ simulation
-    def reset(self, q=HOME_POSE, P1=None, P2=None) -> None:
-        """At rest at q, with chamber pressures that hold the arm still there (unless given).
+    def reset(self, q=None, P1=None, P2=None) -> None:
+        """At rest at q (default: the machine's ``home``), with chamber pressures that hold the arm still
+        there (unless given).
 
         Everything else starts at zero (``mj_resetData``): the spool at rest at the command 0, the
         valve delay line holding 0 V, the cavitation volume 0.
         """
-        q = np.asarray(q, dtype=float)
-        if q.shape != (3,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"reset pose q must be 3 finite angles (rad); got {q!r}")
+        n = self.n
+        q = np.asarray(self.machine.home if q is None else q, dtype=float)
+        if q.shape != (n,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"reset pose q must be {n} finite angles (rad: {', '.join(self.joint_names)}); "
+                             f"got {q!r}")
         lo, hi = self.joint_range.T
-        for j, name in enumerate(JOINT_NAMES):
+        for j, name in enumerate(self.joint_names):
             if not lo[j] <= q[j] <= hi[j]:
                 raise ValueError(f"reset pose q[{j}] ({name}) = {q[j]} rad is outside the joint range "
                                  f"[{lo[j]}, {hi[j]}]")
@@ -165,8 +174,8 @@ class HydraulicArm:
         d.qpos[self.ids.qpos] = q
         force = self.dynamics.gravity(q, self._payload) / self.dynamics.dxdq(q)
         hP1, hP2 = holding_pressures(force, self.params)
-        P1 = hP1 if P1 is None else np.broadcast_to(np.asarray(P1, dtype=float), (3,))
-        P2 = hP2 if P2 is None else np.broadcast_to(np.asarray(P2, dtype=float), (3,))
+        P1 = hP1 if P1 is None else np.broadcast_to(np.asarray(P1, dtype=float), (n,))
+        P2 = hP2 if P2 is None else np.broadcast_to(np.asarray(P2, dtype=float), (n,))
         d.act[self.ids.actadr + CylinderAct.P1] = P1
         d.act[self.ids.actadr + CylinderAct.P2] = P2
         mujoco.mj_forward(m, d)
@@ -176,16 +185,16 @@ class HydraulicArm:
         # Fast path for what the closed loop passes (a float (3,) array): the checks are compiled, the
         # full check_command runs only for other input or to raise its error. Validation order as before:
         # u first, then n, and nothing is written before both pass.
-        fast = type(u) is np.ndarray and u.dtype == np.float64 and u.shape == (3,)
+        fast = type(u) is np.ndarray and u.dtype == np.float64 and u.shape == (self.n,)
         if not fast:
-            u = check_command(u)
+            u = check_command(u, self.n, self.joint_names)
         if int(n) != n or n < 1:
             if fast:
-                check_command(u)
+                check_command(u, self.n, self.joint_names)
             raise ValueError(f"n must be a positive integer number of plant steps; got {n!r}")
         d = self.data
         if not _put_command(d.ctrl, self.ids.actuators, u):
-            check_command(u)  # raises: u is not finite
+            check_command(u, self.n, self.joint_names)  # raises: u is not finite
         mujoco.mj_step(self.model, d, int(n))
         # mj_step evaluates the sensors before it integrates; recompute the position and velocity stages
         # so that sensordata (q, qd, L, Ld) is at the same time as the pressures in d.act.
@@ -215,12 +224,13 @@ class HydraulicArm:
     def set_disturbance(self, torque) -> None:
         """A constant external joint torque [N m] (MuJoCo's qfrc_applied) from now on."""
         torque = np.asarray(torque, dtype=float)
-        if torque.shape != (3,) or not np.all(np.isfinite(torque)):
-            raise ValueError(f"disturbance torque must be 3 finite values [N m]; got {torque!r}")
+        if torque.shape != (self.n,) or not np.all(np.isfinite(torque)):
+            raise ValueError(f"disturbance torque must be {self.n} finite values [N m] "
+                             f"({', '.join(self.joint_names)}); got {torque!r}")
         self.data.qfrc_applied[self.ids.dof] = torque
 
     def sample(self) -> np.ndarray:
-        """A fresh (12,) array of the true [q, qd, P1, P2] now (what the closed loop reads)."""
+        """A fresh (4n,) array of the true [q, qd, P1, P2] now (what the closed loop reads)."""
         d = self.data
         return np.concatenate([d.sensordata[self._sensor_idx], d.act[self._act_idx]])
 
@@ -282,7 +292,7 @@ class HydraulicArm:
 
     @property
     def x(self) -> np.ndarray:
-        """Cylinder displacements x = L - L0 [m]."""
+        """Actuator displacements x = L - L0: a cylinder's [m], a motor's shaft angle [rad]."""
         return self.data.sensordata[self.ids.sensor_L] - self.dynamics.chain.L0
 
     @property

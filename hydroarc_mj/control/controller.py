@@ -29,8 +29,9 @@ import numpy as np
 from numba import njit
 
 from hydroarc_mj.arm.dynamics import ArmDynamics
-from hydroarc_mj.arm.model import ModelIds, build_model
-from hydroarc_mj.arm.params import ArmParams, default_params
+from hydroarc_mj.arm.machine import Machine, load_machine
+from hydroarc_mj.arm.model import ModelIds
+from hydroarc_mj.arm.params import ArmParams
 
 
 class Measurement(NamedTuple):
@@ -61,12 +62,23 @@ class NominalHydraulics(NamedTuple):
     Pr: float
     dP_laminar: float
     u_max: float
+    swept: np.ndarray   # (n,) 1.0 for a cylinder (V1 = Vh1 + A1 x), 0.0 for a motor (fixed volumes)
 
     @classmethod
     def from_params(cls, params: ArmParams) -> NominalHydraulics:
         arrays = {name: np.array(getattr(params, name), float) for name in ("A1", "A2", "Vh1", "Vh2", "kq1", "kq2")}
         scalars = {name: float(getattr(params, name)) for name in ("beta_e", "Ps", "Pr", "dP_laminar", "u_max")}
-        return cls(**arrays, **scalars)
+        return cls(**arrays, **scalars, swept=np.array(params.swept, float))
+
+
+class ControlBounds(NamedTuple):
+    """What an adaptive law may assume of the machine (the hydraulics file's ``[bounds]``, docs/machines.md):
+    its estimates are projected into these. Defaults: the paper arm's (docs/reference-arm.md section 6)."""
+
+    payload_max: float = 60.0        # [kg]
+    disturbance_max: float = 200.0   # [N m] |T_n| per joint
+    coulomb_max: float = 1000.0      # [N] seal friction level per actuator (N m at a motor's shaft)
+    viscous_max: float = 1.0e4       # [N s/m] viscous friction per actuator
 
 
 @dataclass(frozen=True)
@@ -77,20 +89,48 @@ class NominalModel:
     dynamics: ArmDynamics
     params: ArmParams
     hydraulics: NominalHydraulics
-    joint_range: np.ndarray  # (3, 2) [rad]
+    joint_range: np.ndarray  # (n, 2) [rad]
+    joint_names: tuple[str, ...] = ()
+    closed_chain: bool = False   # the machine has loop-closing equality constraints
+    bounds: ControlBounds = ControlBounds()
+    machine: str = "arm"         # the machine (Machine.label(): a shipped machine's name or its MJCF's path)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_range)
+
+    def require_serial_chain(self, controller: str) -> None:
+        """ValueError naming the controller if the machine is not a serial chain of its joints (the
+        analytic model the law is built on describes serial chains only)."""
+        if self.closed_chain:
+            raise ValueError(f"controller {controller!r} needs the analytic model of a serial chain; this machine "
+                             f"has a closed chain (an <equality connect>), which it cannot take")
 
     @classmethod
-    def from_params(cls, params: ArmParams | None = None) -> NominalModel:
-        """The nominal model for a parameter set (default: the parameter file), payload left unknown."""
-        params = default_params() if params is None else params
-        m = build_model(params, payload=0.0)
-        return cls(ArmDynamics(m, params), params, NominalHydraulics.from_params(params),
-                   m.jnt_range[ModelIds(m).joints].copy())
+    def from_params(cls, params: ArmParams | None = None, machine: str | Machine | None = None) -> NominalModel:
+        """The nominal model of a machine (default: the paper arm) for a parameter set (default: its
+        hydraulics file), payload left unknown. A machine that is not a serial chain of its joints gets
+        no analytic model (``dynamics`` None, ``closed_chain`` True)."""
+        machine = load_machine(machine)
+        params = machine.params() if params is None else params
+        m = machine.build(params, payload=0.0)
+        ids = ModelIds(m)
+        try:
+            dynamics, closed = ArmDynamics(m, params), False
+        except ValueError:
+            if m.neq == 0:
+                raise
+            dynamics, closed = None, True
+        return cls(dynamics, params, NominalHydraulics.from_params(params), m.jnt_range[ids.joints].copy(),
+                   ids.joint_names, closed, ControlBounds(**machine.bounds()), machine.label())
 
-def nominal_model(params: ArmParams | None = None) -> NominalModel:
+
+def nominal_model(params: ArmParams | None = None, machine: str | Machine | None = None) -> NominalModel:
     """The controllers' model: same MJCF and parameter file, payload left unknown, and the paper's
     hydraulics (the optional plant effects of ``params`` are not told to the controllers)."""
-    return NominalModel.from_params((default_params() if params is None else params).without_plant_effects())
+    machine = load_machine(machine)
+    return NominalModel.from_params((machine.params() if params is None else params).without_plant_effects(),
+                                    machine)
 
 
 @njit(cache=True)
@@ -143,6 +183,12 @@ class Controller(abc.ABC):
     theta_names: tuple[str, ...] = ()
     #: the options ``hydroarc tune`` searches, each with its range (empty: not tunable)
     search_space: ClassVar[dict[str, Gain]] = {}
+
+    @classmethod
+    def search_space_for(cls, nominal: NominalModel) -> dict[str, Gain]:
+        """The ranges the tuner searches on a machine (default :attr:`search_space`; a controller with
+        per-joint options sizes them by ``nominal.n_joints``)."""
+        return dict(cls.search_space)
 
     @classmethod
     def gain_sets(cls) -> dict[str, dict]:

@@ -100,18 +100,22 @@ def make_controller(name: str, nominal: NominalModel, dt: float, **options) -> C
     return ctrl
 
 
-def gain_sets(name: str) -> dict[str, dict]:
-    """Controller ``name``'s gain sets (set name -> options); "paper" (its defaults) at least."""
+def gain_sets(name: str, machine: str = "arm") -> dict[str, dict]:
+    """Controller ``name``'s gain sets on ``machine`` (set name -> options); "paper" (its defaults) at least.
+    A controller's ``gain_sets`` may take the machine's name (its sets differ per machine) or nothing."""
     sets = getattr(factory(name), "gain_sets", None)
-    found = dict(sets()) if callable(sets) else {}
+    found = {}
+    if callable(sets):
+        takes_machine = "machine" in inspect.signature(sets).parameters
+        found = dict(sets(machine=machine) if takes_machine else sets())
     found.setdefault("paper", {})
     return found
 
 
-def resolve_gain_set(name: str, gain_set: str | None) -> tuple[str, dict]:
-    """(set name, options) of ``gain_set`` for controller ``name``; None: "tuned" where it has one, else
-    "paper". A set it does not have is a ValueError listing those it has."""
-    sets = gain_sets(name)
+def resolve_gain_set(name: str, gain_set: str | None, machine: str = "arm") -> tuple[str, dict]:
+    """(set name, options) of ``gain_set`` for controller ``name`` on ``machine``; None: "tuned" where it
+    has one, else "paper". A set it does not have is a ValueError listing those it has."""
+    sets = gain_sets(name, machine)
     if gain_set is None:
         gain_set = "tuned" if "tuned" in sets else "paper"
     if gain_set not in sets:

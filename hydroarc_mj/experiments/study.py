@@ -31,7 +31,7 @@ from hydroarc_mj.reports.figures import write_figures
 from hydroarc_mj.reports.findings import paper_findings
 from hydroarc_mj.reports.summary import write_summary
 from hydroarc_mj.run.build import case_scenario
-from hydroarc_mj.run.cases import CASES
+from hydroarc_mj.run.cases import PAPER_MACHINE, get_case, machine_cases
 from hydroarc_mj.run.result import RunResult
 from hydroarc_mj.run.warmup import warm_up
 
@@ -60,12 +60,13 @@ class StudyReport:
 
 
 STUDY_GAIN_SETS = ("tuned", "paper")   # the first is the headline (figures and files without a suffix)
+STUDY_BLOCK = "study-table"   # the docs block of the paper study's table; another machine's: <machine>-study-table
 
 
-def run_stem(case: str, controller: str, gain_set: str) -> str:
+def run_stem(case: str, controller: str, gain_set: str, machine: str = PAPER_MACHINE) -> str:
     """File stem of a study run: ``<case>-<controller>``, with ``-<gain set>`` unless it is the tuned set
     (or the controller has no other)."""
-    plain = gain_set == "tuned" or "tuned" not in registry.gain_sets(controller)
+    plain = gain_set == "tuned" or "tuned" not in registry.gain_sets(controller, machine)
     return f"{case}-{controller}" if plain else f"{case}-{controller}-{gain_set}"
 
 
@@ -79,6 +80,7 @@ class StudyRun(NamedTuple):
     seed: int
     out_dir: str
     record: bool
+    machine: str = PAPER_MACHINE
 
 
 def run_one(task: StudyRun) -> dict:
@@ -88,15 +90,15 @@ def run_one(task: StudyRun) -> dict:
     t0 = time.perf_counter()
     key = dict(case=task.case, controller=task.controller, gain_set=task.gain_set)
     try:
-        scenario = case_scenario(task.case, task.controller, duration=task.duration, seed=task.seed,
-                                 gains=task.gain_set)
+        scenario = case_scenario(get_case(task.case, task.machine), task.controller, duration=task.duration,
+                                 seed=task.seed, gains=task.gain_set)
     except Exception as exc:   # a broken controller must not take the whole study down
         result = RunResult.failed(task.case, task.controller, exc)
     else:
         result = run_safely(scenario)
     rrd, recording_error = None, None
     if result.t.size:
-        stem = run_stem(task.case, task.controller, task.gain_set)
+        stem = run_stem(task.case, task.controller, task.gain_set, task.machine)
         result.save(task.out_dir, stem)
         if task.record:
             try:
@@ -128,34 +130,39 @@ def prepare_output(out: Path, overwrite: bool) -> None:
 
 def run_study(out, cases=None, controllers=None, duration=None, seed: int = 0, jobs: int = 1,
               overwrite: bool = False, record: bool = True, progress: bool = True,
-              gain_sets=None, docs=None) -> StudyReport:
+              gain_sets=None, docs=None, machine: str = PAPER_MACHINE) -> StudyReport:
     """Run the study into ``out`` and write its summary and figures (see the module docstring).
 
     ``gain_sets``: the gain sets to run (default :data:`STUDY_GAIN_SETS`); "tuned" is each controller's
     tuned set where it has one, else its paper set (then run once for both). ``docs``: a checkout's root
     folder, whose README.md and docs/*.md get the study table (:func:`~hydroarc_mj.reports.docs_tables.study_table`)
     from these runs; only the whole study (every paper case, the built-in controllers, both gain sets,
-    the whole motion, seed 0) may write it."""
+    the whole motion, seed 0) may write it. ``machine``: a shipped machine whose cases
+    (``scenarios/<machine>/``, :func:`~hydroarc_mj.run.cases.machine_cases`) are run instead of the paper's;
+    the paper's findings are checked on the paper arm only."""
     out = Path(out)
-    cases = list(dict.fromkeys(cases or CASES))
+    known = machine_cases(machine)
+    cases = list(dict.fromkeys(cases or known))
     ctrls = list(dict.fromkeys(controllers or registry.names()))
     for c in cases:
-        if c not in CASES:
-            raise ValueError(f"unknown case {c!r}; choose from {sorted(CASES)}")
+        if c not in known:
+            raise ValueError(f"unknown case {c!r}; choose from {sorted(known)}")
     for c in ctrls:
         registry.factory(c)   # an unknown name is a ValueError listing the registered ones
     sets = list(dict.fromkeys(gain_sets or STUDY_GAIN_SETS))
-    resolved = {(gs, c): registry.resolve_gain_set(c, None if gs == "tuned" else gs)[0] for gs in sets for c in ctrls}
+    resolved = {(gs, c): registry.resolve_gain_set(c, None if gs == "tuned" else gs, machine)[0]
+                for gs in sets for c in ctrls}
+    block = STUDY_BLOCK if machine == PAPER_MACHINE else f"{machine}-{STUDY_BLOCK}"
     if docs is not None:
-        whole = (sorted(cases) == sorted(CASES) and sorted(ctrls) == registry.builtin_names()
+        whole = (sorted(cases) == sorted(known) and sorted(ctrls) == registry.builtin_names()
                  and sorted(sets) == sorted(STUDY_GAIN_SETS) and duration is None and seed == 0)
         if not whole:
             raise ValueError("the documentation's study table is written by the whole study only (every case, the "
                              "built-in controllers, both gain sets, the whole motion, seed 0)")
-        check_block(docs, "study-table")
+        check_block(docs, block)
     prepare_output(out, overwrite)
     keys = list(dict.fromkeys((case, ctrl, resolved[gs, ctrl]) for gs in sets for case in cases for ctrl in ctrls))
-    tasks = [StudyRun(*k, duration, seed, str(out), record) for k in keys]
+    tasks = [StudyRun(*k, duration, seed, str(out), record, machine) for k in keys]
     t0 = time.perf_counter()
     done = {}
     jobs = max(1, min(int(jobs), len(tasks)))
@@ -169,7 +176,8 @@ def run_study(out, cases=None, controllers=None, duration=None, seed: int = 0, j
     # one process: no start-up cost, and controllers registered at run time work; else an embedded
     # LocalCluster of fresh interpreters, one thread each (MuJoCo's callbacks are process-global)
     executor = Executor("serial") if jobs == 1 else Executor("local", workers=jobs)
-    with executor, tqdm(total=len(tasks), desc="paper study", unit="run", disable=not progress) as bar:
+    desc = "paper study" if machine == PAPER_MACHINE else f"{machine} study"
+    with executor, tqdm(total=len(tasks), desc=desc, unit="run", disable=not progress) as bar:
         for task, r in executor.stream(run_one, tasks, window=len(tasks)):
             if isinstance(r, BaseException):   # the executor lost the task (its worker died)
                 r = dict(case=task.case, controller=task.controller, gain_set=task.gain_set, rrd=None,
@@ -189,19 +197,20 @@ def run_study(out, cases=None, controllers=None, duration=None, seed: int = 0, j
                 metrics.setdefault(case, {})[ctrl] = r["result"].metrics()
                 if r["result"].t.size:
                     runs.setdefault(case, {})[ctrl] = r["result"]
-        by_set[gs], findings_by_set[gs] = metrics, paper_findings(metrics)
+        by_set[gs], findings_by_set[gs] = metrics, paper_findings(metrics) if machine == PAPER_MACHINE else []
         figures += write_figures(runs, out, suffix="" if gs == sets[0] else f"-{gs}")
     metrics, findings = by_set[sets[0]], findings_by_set[sets[0]]
     wall = time.perf_counter() - t0
     rrds = sorted(out.glob("*.rrd"))
     info = {"date": datetime.datetime.now().isoformat(timespec="seconds"),
             "duration": "full reference motion" if duration is None else f"{duration} s",
-            "seed": seed, "jobs": jobs, "cases": cases, "controllers": ctrls, "gain_sets": sets, "runs": len(tasks),
+            "machine": machine, "seed": seed, "jobs": jobs, "cases": cases, "controllers": ctrls, "gain_sets": sets,
+            "runs": len(tasks),
             "wall_time_s": wall, "runs_wall_time_s": run_wall,
             "recording_bytes": {p.name: p.stat().st_size for p in rrds},
             "files": sorted(p.name for p in study_files(out)) + ["summary.md", "summary.csv", "summary.json"]}
     info["files"] = sorted(set(info["files"]) | {p.name for p in figures})
     write_summary(out, by_set, findings_by_set, info)
     if docs is not None:
-        info["docs_written"] = [str(p) for p in write_block(docs, "study-table", study_table(by_set))]
+        info["docs_written"] = [str(p) for p in write_block(docs, block, study_table(by_set))]
     return StudyReport(out, metrics, findings, failures, info, by_set, findings_by_set)

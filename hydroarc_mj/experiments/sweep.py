@@ -214,6 +214,11 @@ class Sweep:
     input_columns: dict   # column -> kind ("float", "int", "bool", "str", "list", "json")
     duplicates: int = 0
 
+    @property
+    def joints(self) -> tuple[str, ...]:
+        """The joints of the base scenario's machine (the per-joint columns of the table)."""
+        return self.base.machine().joints
+
     def resolved(self) -> dict:
         """The sweep with the base scenario in full (TOML data): rerunning it computes the same runs."""
         d = self.definition
@@ -231,14 +236,15 @@ class Sweep:
         return out
 
 
-def load_sweep(path) -> Sweep:
-    """Read and expand a sweep file; ScenarioError (naming the file and key path) on bad input."""
+def load_sweep(path, machine: str | None = None) -> Sweep:
+    """Read and expand a sweep file (``machine``: in place of its base's plant.machine); ScenarioError
+    (naming the file and key path) on bad input."""
     path = Path(path)
-    return sweep_from_dict(read_toml(path), source=path)
+    return sweep_from_dict(read_toml(path), source=path, machine=machine)
 
 
-def sweep_from_dict(data: dict, source=None) -> Sweep:
-    from hydroarc_mj.run.scenario import load_scenario
+def sweep_from_dict(data: dict, source=None, machine: str | None = None) -> Sweep:
+    from hydroarc_mj.run.scenario import load_scenario, machine_path
 
     try:
         definition = SweepFile.model_validate(data)
@@ -261,10 +267,18 @@ def sweep_from_dict(data: dict, source=None) -> Sweep:
     else:
         data = dict(definition.base)
         data.setdefault("name", Path(source).stem if source else "sweep")
+        plant = data.get("plant")
+        if isinstance(plant, dict) and isinstance(plant.get("machine"), str):
+            data["plant"] = {**plant, "machine": machine_path(plant["machine"], folder)}
         try:
             base = scenario_from_dict(data)
         except ScenarioError as exc:
             raise exc.located(source, prefix=("base",)) from None
+    if machine is not None:
+        try:
+            base = base.override({"plant.machine": machine_path(machine, Path.cwd())})
+        except ScenarioError as exc:
+            raise ScenarioError(("--machine",) + exc.path, exc.message, source) from None
     return expand(definition, base, source)
 
 
@@ -425,10 +439,11 @@ def metric_columns(m: dict) -> dict:
     """RunResult.metrics() as flat table columns (per joint: <metric>_<joint>; ERROR_KEY alone: max over joints)."""
     out = {}
     late = m[ERROR_KEY]
+    joints = m.get("joints") or JOINT_NAMES
     out[ERROR_KEY] = float(np.max(late)) if not np.all(np.isnan(late)) else math.nan
     for key in (ERROR_KEY, "rms_e", TV_KEY, SATURATION_KEY):
-        values = m.get(key) or [math.nan] * 3
-        for joint, v in zip(JOINT_NAMES, values):
+        values = m.get(key) or [math.nan] * len(joints)
+        for joint, v in zip(joints, values):
             out[f"{key}_{joint}"] = float(v)
     out["cavitation_samples"] = int(m["cavitation_samples"])
     out[PAYLOAD_KEY] = math.nan if m.get(PAYLOAD_KEY) is None else float(m[PAYLOAD_KEY])
@@ -438,8 +453,13 @@ def metric_columns(m: dict) -> dict:
     return out
 
 
-METRIC_COLUMNS = ([ERROR_KEY] + [f"{k}_{j}" for k in (ERROR_KEY, "rms_e", TV_KEY, SATURATION_KEY) for j in JOINT_NAMES]
-                  + ["cavitation_samples", PAYLOAD_KEY, "samples", "wall_time_s", "diverged"])
+def metric_column_names(joints: tuple[str, ...] = JOINT_NAMES) -> list[str]:
+    """The metric columns of a sweep's table for a machine with these joints."""
+    return ([ERROR_KEY] + [f"{k}_{j}" for k in (ERROR_KEY, "rms_e", TV_KEY, SATURATION_KEY) for j in joints]
+            + ["cavitation_samples", PAYLOAD_KEY, "samples", "wall_time_s", "diverged"])
+
+
+METRIC_COLUMNS = metric_column_names()   # the paper arm's
 
 
 def _worker_name() -> str:
@@ -470,7 +490,8 @@ def run_task(task: tuple) -> dict:
     run, arrays_dir = task
     t0, cpu0 = time.perf_counter(), time.thread_time()
     result = run_safely(run.scenario)
-    row: dict = metric_columns(result.metrics()) if result.failure is None or result.t.size else empty_metrics()
+    row: dict = (metric_columns(result.metrics()) if result.failure is None or result.t.size
+                 else empty_metrics(run.scenario.machine().joints))
     failure = result.failure
     if arrays_dir is not None and result.t.size:
         try:
@@ -489,21 +510,21 @@ def run_task(task: tuple) -> dict:
     return row
 
 
-def empty_metrics() -> dict:
+def empty_metrics(joints: tuple[str, ...] = JOINT_NAMES) -> dict:
     """The metric columns of a run that produced nothing."""
-    row = {k: math.nan for k in METRIC_COLUMNS}
+    row = {k: math.nan for k in metric_column_names(joints)}
     row.update(cavitation_samples=0, samples=0, diverged="")
     return row
 
 
-def lost_task_row(exc: BaseException) -> dict:
+def lost_task_row(exc: BaseException, joints: tuple[str, ...] = JOINT_NAMES) -> dict:
     """The row of a task the executor itself lost (e.g. its worker was killed more often than allowed)."""
-    return empty_metrics() | failure_columns(Failure.from_exception(exc, with_traceback=False)) | {
+    return empty_metrics(joints) | failure_columns(Failure.from_exception(exc, with_traceback=False)) | {
         "task_time_s": math.nan, "task_cpu_s": math.nan, "worker": ""}
 
 
 # ------------------------------------------------------------------------------------------- the table
-def table_schema(input_columns: dict):
+def table_schema(input_columns: dict, joints: tuple[str, ...] = JOINT_NAMES):
     import pyarrow as pa
 
     kinds = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_(), "str": pa.string(),
@@ -511,7 +532,7 @@ def table_schema(input_columns: dict):
     fields = [pa.field("run_id", pa.string()), pa.field("controller", pa.string())]
     fields += [pa.field(name, kinds[kind]) for name, kind in input_columns.items()]
     fields.append(pa.field("status", pa.string()))
-    for name in METRIC_COLUMNS:
+    for name in metric_column_names(joints):
         kind = pa.string() if name == "diverged" else pa.int64() if name in ("cavitation_samples", "samples") \
             else pa.float64()
         fields.append(pa.field(name, kind))
@@ -696,7 +717,7 @@ def run_sweep(sweep: Sweep | str | Path, out, scheduler: str | None = None, work
         except ValueError as exc:
             raise SweepRefused(str(exc)) from None
     out = Path(out)
-    schema = table_schema(sweep.input_columns)
+    schema = table_schema(sweep.input_columns, sweep.joints)
     check_output(out, schema)   # refuses before anything is written
     t0 = time.perf_counter()
     done = RunTable.finished_ids(out)
@@ -735,7 +756,7 @@ def run_sweep(sweep: Sweep | str | Path, out, scheduler: str | None = None, work
                                                  key=lambda task: f"hydroarc-run-{task[0].run_id}", retries=RETRIES):
                 if isinstance(row, BaseException):
                     # the cluster gave up on it (e.g. KilledWorker: it took down more workers than allowed)
-                    row = lost_task_row(row)
+                    row = lost_task_row(row, sweep.joints)
                 else:
                     task_s += row["task_time_s"]
                     cpu_s += row["task_cpu_s"]

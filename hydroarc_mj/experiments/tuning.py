@@ -39,11 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
-from hydroarc_mj.arm.params import default_params
+from hydroarc_mj.arm.machine import load_machine
 from hydroarc_mj.control import registry
-from hydroarc_mj.control.controller import Gain
+from hydroarc_mj.control.controller import Gain, nominal_model
 from hydroarc_mj.experiments.executor import run_safely
-from hydroarc_mj.run.cases import PAPER_CASES, get_case
+from hydroarc_mj.run.cases import PAPER_CASES, PAPER_MACHINE, get_case, machine_cases
 from hydroarc_mj.run.result import ERROR_KEY, SATURATION_KEY, TV_KEY, geometric_mean
 
 TRAINING_CASES = PAPER_CASES          # the scenarios tuning sees; scenarios/heldout/ it never does
@@ -76,10 +76,16 @@ class Evaluation:
 
 
 # ------------------------------------------------------------------------------------------- search space
-def search_space(name: str) -> dict[str, Gain]:
-    """Controller ``name``'s search space, or a TuningError when it states none."""
+def search_space(name: str, machine: str = PAPER_MACHINE) -> dict[str, Gain]:
+    """Controller ``name``'s search space on ``machine`` (its ``search_space_for`` the machine's nominal
+    model, else its ``search_space``), or a TuningError when it states none."""
     try:
-        space = dict(getattr(registry.factory(name), "search_space", {}) or {})
+        factory = registry.factory(name)
+        sized = getattr(factory, "search_space_for", None)
+        if machine != PAPER_MACHINE and callable(sized):
+            space = dict(sized(nominal_model(machine=machine)) or {})
+        else:
+            space = dict(getattr(factory, "search_space", {}) or {})
     except ValueError as exc:
         raise TuningError(str(exc)) from None
     if not space:
@@ -110,13 +116,20 @@ def options_from_params(space: dict[str, Gain], params: dict) -> dict:
     return {opt: v[0] if space[opt].size == 1 else v for opt, v in vals.items()}
 
 
-def default_params_of(name: str, space: dict[str, Gain]) -> dict:
-    """The controller's paper gains as Optuna parameters, clipped into the search ranges."""
+def default_params_of(name: str, space: dict[str, Gain], machine: str = PAPER_MACHINE) -> dict:
+    """The controller's paper gains as Optuna parameters, clipped into the search ranges (on a machine
+    whose joints are not the paper arm's three, the defaults the controller takes for it: its
+    ``paper_default_for(option, nominal)`` where it offers one, else its constructor's)."""
     import inspect
 
-    sig = inspect.signature(registry.factory(name))
-    defaults = {opt: np.broadcast_to(np.asarray(sig.parameters[opt].default, float), (g.size,))
-                for opt, g in space.items()}
+    factory = registry.factory(name)
+    sig = inspect.signature(factory)
+    given = {opt: sig.parameters[opt].default for opt in space}
+    per_machine = getattr(factory, "paper_default_for", None)
+    if machine != PAPER_MACHINE and callable(per_machine):
+        nominal = nominal_model(machine=machine)
+        given.update({opt: v for opt in space if (v := per_machine(opt, nominal)) is not None})
+    defaults = {opt: np.broadcast_to(np.asarray(given[opt], float), (g.size,)) for opt, g in space.items()}
     return {key: float(np.clip(defaults[opt][i], lo, hi)) for opt, i, key, lo, hi in _entries(space) if lo != hi}
 
 
@@ -128,22 +141,33 @@ def _suggest(trial, space: dict[str, Gain]) -> dict:
 
 
 # ------------------------------------------------------------------------------------------- evaluation
-def training_scenarios(name: str, options: dict) -> list[tuple[tuple[str, str], object]]:
-    """((case, "nominal" | "perturbed"), Scenario) of every run of a trial."""
-    base = default_params()
+def training_scenarios(name: str, options: dict, machine: str = PAPER_MACHINE) -> list[tuple[tuple[str, str], object]]:
+    """((case, "nominal" | "perturbed"), Scenario) of every run of a trial: the machine's training cases
+    (the paper arm's three; another shipped machine's no_load, load and noise)."""
+    base = load_machine(machine).params()
     perturbed_plant = {"beta_e": base.beta_e * PERTURBED_BETA,
                        "kq1": (np.asarray(base.kq1) * PERTURBED_KQ).tolist(),
                        "kq2": (np.asarray(base.kq2) * PERTURBED_KQ).tolist()}
     believed = {"beta_e": base.beta_e, "kq1": list(base.kq1), "kq2": list(base.kq2)}
     out = []
-    for case in TRAINING_CASES:
-        nominal = get_case(case).override({"controller.name": name, "controller.gain_set": "paper",
+    for case in training_cases(machine):
+        nominal = get_case(case, machine).override({"controller.name": name, "controller.gain_set": "paper",
                                            "controller.gains": options})
         out.append(((case, "nominal"), nominal))
         perturbed = nominal.override({"plant.params": {**nominal.plant.params, **perturbed_plant},
                                       "controller.nominal": {**nominal.controller.nominal, **believed}})
         out.append(((case, "perturbed"), perturbed))
     return out
+
+
+def training_cases(machine: str = PAPER_MACHINE) -> tuple[str, ...]:
+    """The cases tuning sees on a machine: the paper's three (no_load, load, noise), which every shipped
+    machine has (a TuningError names what it lacks)."""
+    have = machine_cases(machine)
+    missing = [c for c in TRAINING_CASES if c not in have]
+    if missing:
+        raise TuningError(f"machine {machine!r} has no training case(s) {missing} (scenarios/{machine}/<case>.toml)")
+    return TRAINING_CASES
 
 
 def run_metrics(scenario) -> dict:
@@ -189,9 +213,9 @@ def score(metrics: dict) -> Evaluation:
     return Evaluation(objective, constraints, metrics)
 
 
-def evaluate(name: str, options: dict, executor=None) -> Evaluation:
+def evaluate(name: str, options: dict, executor=None, machine: str = PAPER_MACHINE) -> Evaluation:
     """Controller ``name`` with ``options`` on the training scenarios (on ``executor``, or here)."""
-    runs = training_scenarios(name, options)
+    runs = training_scenarios(name, options, machine)
     results = map_runs([s for _, s in runs], executor)
     return score({key: m for (key, _), m in zip(runs, results)})
 
@@ -208,12 +232,14 @@ class TuningReport:
 
 
 def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str | None = None,
-         progress: bool = True) -> TuningReport:
-    """Tune controller ``name`` with ``trials`` trials (see the module docstring); ``executor`` where each
-    trial's runs go (an :class:`~hydroarc_mj.experiments.executor.Executor`; None: in this process)."""
+         progress: bool = True, machine: str = PAPER_MACHINE) -> TuningReport:
+    """Tune controller ``name`` with ``trials`` trials (see the module docstring) on a shipped ``machine``'s
+    training cases; ``executor`` where each trial's runs go (an
+    :class:`~hydroarc_mj.experiments.executor.Executor`; None: in this process)."""
     import optuna
 
-    space = search_space(name)
+    training_cases(machine)
+    space = search_space(name, machine)
     if not (isinstance(trials, int) and trials >= 1):
         raise TuningError(f"trials must be an integer >= 1; got {trials!r}")
     out = Path(out)
@@ -221,13 +247,13 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)   # constraints: Trial.set_constraint
     study = optuna.create_study(direction="minimize", sampler=sampler, study_name=f"hydroarc-{name}")
-    study.enqueue_trial(default_params_of(name, space))
+    study.enqueue_trial(default_params_of(name, space, machine))
     history = []
     t0 = time.perf_counter()
     for k in range(trials):
         trial = study.ask()
         options = _suggest(trial, space)
-        ev = evaluate(name, options, executor)
+        ev = evaluate(name, options, executor, machine)
         for key in CONSTRAINTS:
             trial.set_constraint(key, ev.constraints[key])
         study.tell(trial, ev.objective)
@@ -244,11 +270,14 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
     files = [write_history(history, out / "history.csv"), history_figure(name, history, out / "history.png")]
     if feasible:
         b = min(feasible, key=lambda h: h["objective"])
-        best = {"command": command or f"hydroarc tune --controller {name} --trials {trials} --seed {seed}",
+        best = {"command": command or f"hydroarc tune --controller {name} --trials {trials} --seed {seed}"
+                                      + ("" if machine == PAPER_MACHINE else f" --machine {machine}"),
                 "trials": trials, "seed": seed, "sampler": "optuna TPESampler(multivariate=True)",
                 "optuna": optuna.__version__, "best_trial": b["number"], "objective": b["objective"],
                 "objective_paper": history[0]["objective"], "paper_feasible": history[0]["feasible"],
                 "wall_s": round(wall, 1), "constraints": b["constraints"], "gains": b["options"]}
+        if machine != PAPER_MACHINE:
+            best = {"machine": machine, **best}
         files.append(write_record(name, best, out / f"{name}.toml"))
     return TuningReport(name, out, best, history, wall, files)
 

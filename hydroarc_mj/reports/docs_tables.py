@@ -18,10 +18,12 @@ import re
 from pathlib import Path
 
 from hydroarc_mj.control import registry
+from hydroarc_mj.run.cases import PAPER_MACHINE
 from hydroarc_mj.run.result import ERROR_KEY, TV_KEY, geometric_mean, settled_errors
 
-#: the paper cases as the tables name them
+#: the paper cases as the tables name them (another machine's cases go by their names)
 CASE_LABELS = {"no_load": "1 no load", "load": "2 load 30 kg", "noise": "3 sensor noise"}
+VALVE_JOINT = "swing"   # the study table's valve column: this joint's where the machine has it, else the first
 
 
 def marker_pattern(name: str) -> re.Pattern:
@@ -75,24 +77,46 @@ def _mrad(values) -> str:
     return ", ".join("n/a" if v is None or not math.isfinite(v) else f"{1e3 * v:.3g}" for v in values)
 
 
-def _tv(m: dict) -> str:
-    tv = (m.get(TV_KEY) or [math.nan])[0]
+def _tv(m: dict, j: int = 0) -> str:
+    values = m.get(TV_KEY) or []
+    tv = values[j] if j < len(values) else math.nan
     return "n/a" if tv is None or not math.isfinite(tv) else f"{tv:.4g}"
+
+
+def _joints(metrics: dict) -> list[str]:
+    """The joints of a study's metrics ({case: {controller: metrics}}): the runs' own ``joints``."""
+    joints = list(dict.fromkeys(j for by_ctrl in metrics.values() for m in by_ctrl.values()
+                                for j in m.get("joints") or ()))
+    if not joints:   # metrics without their joints: by the number of per-joint values
+        n = max((len(m.get(ERROR_KEY) or ()) for by_ctrl in metrics.values() for m in by_ctrl.values()), default=0)
+        joints = [f"joint {k + 1}" for k in range(n)]
+    return joints
+
+
+def _machine(metrics: dict) -> str:
+    return next((m.get("machine") or PAPER_MACHINE for by_ctrl in metrics.values() for m in by_ctrl.values()),
+                PAPER_MACHINE)
 
 
 def study_table(metrics_by_gain_set: dict) -> str:
     """The study's headline table: per case and controller, max|e| after 0.5 s and RMS e [mrad] with the
-    tuned and with the paper gains, and the swing valve's total variation under each.
+    tuned and with the paper gains, and the valve's total variation under each of the swing (where the
+    machine has one, else its first joint). The joints are the runs' own (the metrics' ``joints``).
 
     ``metrics_by_gain_set``: {"tuned": {case: {controller: RunResult.metrics()}}, "paper": {...}}."""
     tuned, paper = metrics_by_gain_set["tuned"], metrics_by_gain_set["paper"]
-    lines = ["| case | controller | tuned: max\\|e\\| swing, boom, stick | RMS | paper gains: max\\|e\\| | RMS "
-             "| swing valve TV tuned / paper [V/s] |", "|---|---|---|---|---|---|---|"]
+    joints = _joints(tuned)
+    valve = VALVE_JOINT if VALVE_JOINT in joints or not joints else joints[0]
+    j = joints.index(valve) if joints else 0
+    labels = CASE_LABELS if _machine(tuned) == PAPER_MACHINE else {}
+    lines = [f"| case | controller | tuned: max\\|e\\| {', '.join(joints)} | RMS | paper gains: max\\|e\\| | RMS "
+             f"| {valve} valve TV tuned / paper [V/s] |", "|---|---|---|---|---|---|---|"]
     for case, by_ctrl in tuned.items():
         for i, ctrl in enumerate(by_ctrl):
             t, p = by_ctrl[ctrl], paper[case][ctrl]
-            lines.append(f"| {CASE_LABELS.get(case, case) if i == 0 else ''} | {_label(ctrl)} | {_mrad(t[ERROR_KEY])} "
-                         f"| {_mrad(t['rms_e'])} | {_mrad(p[ERROR_KEY])} | {_mrad(p['rms_e'])} | {_tv(t)} / {_tv(p)} |")
+            lines.append(f"| {labels.get(case, case) if i == 0 else ''} | {_label(ctrl)} | {_mrad(t[ERROR_KEY])} "
+                         f"| {_mrad(t['rms_e'])} | {_mrad(p[ERROR_KEY])} | {_mrad(p['rms_e'])} "
+                         f"| {_tv(t, j)} / {_tv(p, j)} |")
     return "\n".join(lines) + "\n"
 
 

@@ -1,4 +1,7 @@
-"""The study's report: summary.md (tables and the findings claim by claim), summary.csv, summary.json."""
+"""The study's report: summary.md (tables and the findings claim by claim), summary.csv, summary.json.
+
+The joints (the per-joint numbers of the tables, the CSV's rows) are each run's own, from its metrics'
+``joints``: a study of any machine. The study's ``info["machine"]`` (absent: the paper arm) names it."""
 
 from __future__ import annotations
 
@@ -9,8 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hydroarc_mj.arm.params import JOINT_NAMES
-from hydroarc_mj.run.cases import CASES
+from hydroarc_mj.run.cases import PAPER_MACHINE, get_case
 from hydroarc_mj.run.result import ERROR_KEY, SETTLE_TIME, TV_KEY
 
 
@@ -31,6 +33,27 @@ def _fmt(v, scale: float = 1.0, digits: int = 3) -> str:
     if v is None or not math.isfinite(v):
         return "n/a"
     return f"{v * scale:.{digits}g}"
+
+
+def metric_joints(m: dict) -> list[str]:
+    """The joint names of a run's metrics (``joints``; metrics without them: ``joint 1``, ... by the number
+    of per-joint values)."""
+    if m.get("joints"):
+        return [str(j) for j in m["joints"]]
+    return [f"joint {k + 1}" for k in range(len(m.get(ERROR_KEY) or m.get("max_abs_e") or ()))]
+
+
+def _case_joints(by_ctrl: dict) -> list[str]:
+    """The joints of a case's runs (controller -> metrics), in order, every run's (one machine: the same)."""
+    return list(dict.fromkeys(j for m in by_ctrl.values() for j in metric_joints(m)))
+
+
+def case_description(case: str, machine: str = PAPER_MACHINE) -> str:
+    """A case's description from its scenario file (a shipped machine's case), else its name."""
+    try:
+        return get_case(case, machine).description
+    except (ValueError, TypeError):
+        return case
 
 
 def _status(m: dict) -> str:
@@ -68,7 +91,9 @@ def write_summary(out: Path, metrics_by_set: dict, findings_by_set: dict, info: 
     ``findings_by_set`` gain set -> findings; the first gain set is the headline."""
     sets = list(metrics_by_set)
     headline = sets[0]
-    md = ["# hydroarc paper study", "",
+    machine = info.get("machine") or PAPER_MACHINE
+    paper = machine == PAPER_MACHINE
+    md = ["# hydroarc paper study" if paper else f"# hydroarc study: {machine}", "",
           f"{info['date']}; duration {info['duration']}; seed {info['seed']}; {info['jobs']} worker processes; "
           f"wall time {info['wall_time_s']:.1f} s; gain sets: {', '.join(sets)}.", "",
           f"Tracking error e = q - q_d in mrad; after {SETTLE_TIME:g} s: the maximum over t >= {SETTLE_TIME:g} s "
@@ -77,9 +102,10 @@ def write_summary(out: Path, metrics_by_set: dict, findings_by_set: dict, info: 
           "gains from `hydroarc tune` (one trial budget and one set of constraints for every controller, "
           "controllers/tuned_gains.toml), paper = the paper's gains (the baselines' hand-set ones).", ""]
     for case in metrics_by_set[headline]:
-        md += [f"## {case}: {CASES[case].description}", "",
-               f"| controller | gains | max\\|e\\| after {SETTLE_TIME:g} s (swing, boom, stick) | max\\|e\\| | RMS e "
-               "| u TV swing, boom, stick "
+        joints = ", ".join(_case_joints(metrics_by_set[headline][case]))
+        md += [f"## {case}: {case_description(case, machine)}", "",
+               f"| controller | gains | max\\|e\\| after {SETTLE_TIME:g} s ({joints}) | max\\|e\\| | RMS e "
+               f"| u TV {joints} "
                "| cavitation samples | run wall [s] | status |",
                "|---|---|---|---|---|---|---|---|---|"]
         for ctrl in metrics_by_set[headline][case]:
@@ -90,7 +116,7 @@ def write_summary(out: Path, metrics_by_set: dict, findings_by_set: dict, info: 
                           f"{j3('rms_e')} | {j3(TV_KEY, 1.0)} | {m.get('cavitation_samples', 0)} | "
                           f"{_fmt(m.get('wall_time_s'), 1.0)} | {_status(m)} |")
         md.append("")
-    for gs in sets:
+    for gs in sets if paper else ():   # the paper's findings are about the paper arm
         md += [f"## Findings of the paper, {gs} gains", ""] + _findings_md(findings_by_set[gs])
     per_run = [f for f in info["files"] if f.endswith((".npz", ".rrd")) or (f.endswith(".json") and "-" in f)]
     md += ["## Files", "",
@@ -109,7 +135,7 @@ def write_summary(out: Path, metrics_by_set: dict, findings_by_set: dict, info: 
         for gs in sets:
             for case, by_ctrl in metrics_by_set[gs].items():
                 for ctrl, m in by_ctrl.items():
-                    for j, joint in enumerate(JOINT_NAMES):
+                    for j, joint in enumerate(metric_joints(m)):
                         w.writerow([case, ctrl, m.get("gain_set") or gs, joint, m["max_abs_e"][j], m[ERROR_KEY][j],
                                     m["rms_e"][j], m[TV_KEY][j], m.get("cavitation_samples", 0),
                                     m.get("duration"), _status(m)])

@@ -1,9 +1,10 @@
 """A sweep's summary (``summary.md``) and figures, from its table ``runs.parquet``.
 
 Figures (matplotlib, Agg): ``error_vs_inputs.png``, the tracking error (max|e| after settling, the
-largest of the three joints) against each varied input, one colour per controller; and
-``error_box.png``, the distribution of that error per joint and controller. Runs that diverged or
-raised are counted in the summary and left out of the figures.
+largest joint's) against each varied input, one colour per controller; and ``error_box.png``, the
+distribution of that error per joint and controller. Runs that diverged or raised are counted in the
+summary and left out of the figures. The joints are the table's own (:func:`sweep_joints`: its columns
+``<ERROR_KEY>_<joint>``), so a sweep of any machine gets its panels and columns.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-from hydroarc_mj.arm.params import JOINT_NAMES  # noqa: E402
 from hydroarc_mj.run.result import ERROR_KEY, SETTLE_TIME  # noqa: E402
 
 STOPPED = ("diverged", "invalid_command")   # statuses of a run that stopped early without raising
@@ -43,6 +43,18 @@ def _log_axis(ax) -> None:
         return f"{v:g}" if short and mantissa in (2, 5) else ""
 
     ax.yaxis.set_minor_formatter(FuncFormatter(minor))
+
+
+def sweep_joints(rows) -> list[str]:
+    """The joints of a sweep's rows: those of the per-joint error columns ``<ERROR_KEY>_<joint>`` that hold a
+    value in some row, in the table's column order."""
+    prefix = f"{ERROR_KEY}_"
+    joints: dict = {}
+    for r in rows:
+        for key, value in r.items():
+            if key.startswith(prefix) and value is not None:
+                joints.setdefault(key[len(prefix):])
+    return list(joints)
 
 
 def _ok(rows):
@@ -111,12 +123,18 @@ def error_vs_inputs(rows, sweep, path: Path) -> Path | None:
 def error_box(rows, sweep, path: Path) -> Path | None:
     ok = _ok(rows)
     ctrls = [c for c in sweep.controllers if any(r["controller"] == c for r in ok)]
-    if not ctrls:
+    joints = sweep_joints(ok)
+    if not ctrls or not joints:
         return None
-    fig, axes = plt.subplots(1, 3, figsize=(min(4.0 + 1.1 * len(ctrls), 7.0) * 1.6, 3.4), sharey=True,
-                             constrained_layout=True)
-    for ax, joint in zip(axes, JOINT_NAMES):
-        data = [1e3 * np.array([r[f"{ERROR_KEY}_{joint}"] for r in ok if r["controller"] == c]) for c in ctrls]
+    # three joints: 1.6 times the width of one panel's share; more or fewer joints in proportion
+    width = min(4.0 + 1.1 * len(ctrls), 7.0) * 1.6 * (len(joints) / 3)
+    fig, axes = plt.subplots(1, len(joints), figsize=(width, 3.4), sharey=True, constrained_layout=True,
+                             squeeze=False)
+    axes = axes[0]
+    for ax, joint in zip(axes, joints):
+        key = f"{ERROR_KEY}_{joint}"
+        data = [1e3 * np.array([r[key] for r in ok if r["controller"] == c and r.get(key) is not None], dtype=float)
+                for c in ctrls]
         box = ax.boxplot(data, patch_artist=True, widths=0.6, flierprops=dict(markersize=3, alpha=0.5),
                          medianprops=dict(color="black", lw=1.3))
         for patch, k in zip(box["boxes"], range(len(ctrls))):
@@ -160,14 +178,15 @@ def error_table(rows, controllers) -> str:
     """Per controller: runs ok, median and 90th percentile per joint, the worst run, the share within
     WITHIN_MRAD, diverged and failed runs (Markdown; what ``hydroarc sweep --docs`` writes)."""
     ok = _ok(rows)
-    lines = ["| controller | runs ok | median (swing, boom, stick) | 90th percentile | worst run (largest joint) "
+    joints = sweep_joints(rows)
+    lines = [f"| controller | runs ok | median ({', '.join(joints)}) | 90th percentile | worst run (largest joint) "
              f"| within {WITHIN_MRAD:g} mrad | diverged | failed |", "|---|---|---|---|---|---|---|---|"]
     for ctrl in controllers:
         mine = [r for r in ok if r["controller"] == ctrl]
-        per = {j: [1e3 * r[f"{ERROR_KEY}_{j}"] for r in mine] for j in JOINT_NAMES}
+        per = {j: [1e3 * r[f"{ERROR_KEY}_{j}"] for r in mine if r.get(f"{ERROR_KEY}_{j}") is not None] for j in joints}
         bad = [r for r in rows if r["controller"] == ctrl]
-        lines.append(f"| {ctrl} | {len(mine)} | " + ", ".join(f"{_pct(per[j], 50):.3g}" for j in JOINT_NAMES) + " | "
-                     + ", ".join(f"{_pct(per[j], 90):.3g}" for j in JOINT_NAMES) + " | "
+        lines.append(f"| {ctrl} | {len(mine)} | " + ", ".join(f"{_pct(per[j], 50):.3g}" for j in joints) + " | "
+                     + ", ".join(f"{_pct(per[j], 90):.3g}" for j in joints) + " | "
                      + (f"{1e3 * max(r[ERROR_KEY] for r in mine):.3g}" if mine else "-") + " | "
                      + (f"{100 * within_share(mine, len(bad)):.1f} %" if bad else "-") + " | "
                      + f"{sum(r['status'] in STOPPED for r in bad)} | {sum(r['status'] == 'error' for r in bad)} |")

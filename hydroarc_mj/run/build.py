@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from hydroarc_mj.arm.params import ArmParams, default_params
+from hydroarc_mj.arm.params import ArmParams
 from hydroarc_mj.arm.plant import HydraulicArm
 from hydroarc_mj.control import registry
 from hydroarc_mj.control.controller import nominal_model
@@ -73,7 +73,7 @@ def case_scenario(case, controller: str, duration: float | None = None, control_
     if seed is not None:
         data["seed"] = seed
     if params is not None:
-        data["plant"]["params"] = params_changes(params, default_params())
+        data["plant"]["params"] = params_changes(params, base.machine().params())
     if nominal_params is not None:
         true = base.plant_params() if params is None else params
         ctrl["nominal"] = params_changes(nominal_params, true)
@@ -94,10 +94,13 @@ def run_scenario(scenario: Scenario, compiled: bool | None = None) -> RunResult:
     spec = scenario.controller
     if spec.name is None:
         raise ScenarioError(("controller", "name"), f"required: the controller to run (registered: {registry.names()})")
-    arm = HydraulicArm(payload=scenario.plant.payload, params=scenario.plant_params(), timestep=scenario.plant.timestep)
-    gain_set, options = controller_options(spec.name, spec.gain_set, spec.gains)
-    ctrl = registry.make_controller(spec.name, nominal_model(scenario.nominal_params()), scenario.control_dt, **options)
+    machine = scenario.machine()
+    arm = HydraulicArm(payload=scenario.plant.payload, params=scenario.plant_params(), timestep=scenario.plant.timestep,
+                       machine=machine)
+    gain_set, options = controller_options(spec.name, spec.gain_set, spec.gains, machine.name)
+    ctrl = registry.make_controller(spec.name, nominal_model(scenario.nominal_params(), machine), scenario.control_dt,
+                                    **options)
     return simulate(arm, ctrl, scenario.reference_motion(), duration=scenario.duration, control_dt=scenario.control_dt,
                     noise=scenario.noise_model(), seed=scenario.seed, case_name=scenario.name,
-                    disturbance=tuple(scenario.disturbance.torque), compiled=compiled, gain_set=gain_set,
+                    disturbance=scenario.disturbance_torque(), compiled=compiled, gain_set=gain_set,
                     gains=to_toml_data(options))

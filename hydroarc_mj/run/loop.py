@@ -47,7 +47,7 @@ from hydroarc_mj.arm.native import call_model_data
 from hydroarc_mj.arm.plant import NativePlant, state_ok
 from hydroarc_mj.run.motion import reference_eval
 
-# rows of the per-sample log block (n, len(LOG_ROWS), 3)
+# rows of the per-sample log block (n, len(LOG_ROWS), joints)
 LOG_ROWS = ("q", "qd", "P1", "P2", "q_des", "qd_des", "u", "q_meas", "F", "V_cav", "spool")
 U_ROW = LOG_ROWS.index("u")
 V_CAV_ROW, SPOOL_ROW = LOG_ROWS.index("V_cav"), LOG_ROWS.index("spool")
@@ -72,7 +72,7 @@ class LoopRun(NamedTuple):
 class LoopLog(NamedTuple):
     """The arrays the loop fills (NaN where nothing was logged)."""
 
-    block: np.ndarray   # (n, len(LOG_ROWS), 3)
+    block: np.ndarray   # (n, len(LOG_ROWS), joints)
     t: np.ndarray       # (n,)
     theta: np.ndarray   # (n, k) the controller's estimates
 
@@ -81,35 +81,34 @@ class LoopLog(NamedTuple):
 def record(k, t, x, F, q_meas, u, ref, block, t_log, pmin, u_max):
     """Log sample k into block (rows LOG_ROWS, u saturated at +-u_max) and t_log.
 
-    x is the true [q, qd, P1, P2] (12,). Returns -1 (nothing logged) if u is not finite, else 1 if a
-    chamber is at or below pmin (cavitation) and 0 if not.
+    x is the true [q, qd, P1, P2] (4n,), n = block.shape[2] joints. Returns -1 (nothing logged) if u is not
+    finite, else 1 if a chamber is at or below pmin (cavitation) and 0 if not.
     """
-    for i in range(3):
+    nj = block.shape[2]
+    for i in range(nj):
         if not np.isfinite(u[i]):
             return -1
     t_log[k] = t
     cav = 0
-    for i in range(3):
+    for i in range(nj):
         block[k, 0, i] = x[i]
-        block[k, 1, i] = x[3 + i]
-        block[k, 2, i] = x[6 + i]
-        block[k, 3, i] = x[9 + i]
+        block[k, 1, i] = x[nj + i]
+        block[k, 2, i] = x[2 * nj + i]
+        block[k, 3, i] = x[3 * nj + i]
         block[k, 4, i] = ref[0, i]
         block[k, 5, i] = ref[1, i]
         block[k, 6, i] = min(max(u[i], -u_max), u_max)
         block[k, 7, i] = q_meas[i]
         block[k, 8, i] = F[i]
-        if x[6 + i] <= pmin or x[9 + i] <= pmin:
+        if x[2 * nj + i] <= pmin or x[3 * nj + i] <= pmin:
             cav = 1
     return cav
-
-
 
 
 def closed_loop(step, theta, plant, run, args, state, log):
     """Run samples 0 .. run.n - 1 (module docstring); returns (status, last sample k, cavitating samples, u).
 
-    status is OK, INVALID_COMMAND (the law returned a non-finite u or not 3 values: sample k is not
+    status is OK, INVALID_COMMAND (the law returned a non-finite u or not one per joint: sample k is not
     logged; u is what it returned) or DIVERGED (sample k is logged, the plant state after its steps is
     in the MjData). The controller's state is advanced in place.
     """
@@ -123,49 +122,50 @@ def closed_loop(step, theta, plant, run, args, state, log):
     n, n_sub, dt, ref_args, noise = run.n, run.n_sub, run.control_dt, run.ref_args, run.noise
     pmin, u_max = run.pmin, run.u_max
     block, t_log, theta_log = log.block, log.t, log.theta
-    x = np.empty(12)
-    q = np.empty(3)
-    qd = np.empty(3)
-    P1 = np.empty(3)
-    P2 = np.empty(3)
-    F = np.empty(3)
-    ref = np.empty((4, 3))
+    nj = actuators.shape[0]
+    x = np.empty(4 * nj)
+    q = np.empty(nj)
+    qd = np.empty(nj)
+    P1 = np.empty(nj)
+    P2 = np.empty(nj)
+    F = np.empty(nj)
+    ref = np.empty((4, nj))
     noisy = noise.shape[0] > 0
     k_theta = theta_log.shape[1]
     status = OK
     cav = 0
-    u = np.zeros(3)
+    u = np.zeros(nj)
     k = 0
     for k in range(n):
         t = k * dt
         reference_eval(t, *ref_args, ref)
-        for i in range(6):
+        for i in range(2 * nj):
             x[i] = sensordata[sensor_idx[i]]
-            x[6 + i] = act_buf[act_idx[i]]
+            x[2 * nj + i] = act_buf[act_idx[i]]
         if noisy:
-            for i in range(3):
+            for i in range(nj):
                 q[i] = x[i] + noise[k, i]
-                qd[i] = x[3 + i] + noise[k, 3 + i]
-                P1[i] = x[6 + i] + noise[k, 6 + i]
-                P2[i] = x[9 + i] + noise[k, 9 + i]
+                qd[i] = x[nj + i] + noise[k, nj + i]
+                P1[i] = x[2 * nj + i] + noise[k, 2 * nj + i]
+                P2[i] = x[3 * nj + i] + noise[k, 3 * nj + i]
         else:
-            for i in range(3):
+            for i in range(nj):
                 q[i] = x[i]
-                qd[i] = x[3 + i]
-                P1[i] = x[6 + i]
-                P2[i] = x[9 + i]
+                qd[i] = x[nj + i]
+                P1[i] = x[2 * nj + i]
+                P2[i] = x[3 * nj + i]
         u = step(*args, state, q, qd, P1, P2, ref)
-        if u.shape[0] != 3:
+        if u.shape[0] != nj:
             status = INVALID_COMMAND
             break
-        for i in range(3):
+        for i in range(nj):
             F[i] = force[actuators[i]]
         flag = record(k, t, x, F, q, u, ref, block, t_log, pmin, u_max)
         if flag < 0:
             status = INVALID_COMMAND
             break
         cav += flag
-        for i in range(3):
+        for i in range(nj):
             block[k, V_CAV_ROW, i] = act_buf[v_cav_idx[i]]
         for i in range(spool_idx.shape[0]):
             block[k, SPOOL_ROW, i] = act_buf[spool_idx[i]]
@@ -173,7 +173,7 @@ def closed_loop(step, theta, plant, run, args, state, log):
             theta(state, theta_log[k])
         if k == n - 1:
             break
-        for i in range(3):
+        for i in range(nj):
             ctrl[actuators[i]] = block[k, U_ROW, i]
         for _ in range(n_sub):
             call_model_data(mj_step, m, d)
@@ -200,7 +200,7 @@ def placeholder_plant() -> NativePlant:
 
 
 _ROW = types.Array(types.float64, 1, "C")     # q, qd, P1, P2 and a theta_log row
-_REF = types.Array(types.float64, 2, "C")     # the reference sample (4, 3)
+_REF = types.Array(types.float64, 2, "C")     # the reference sample (4, joints)
 _compiled: dict = {}
 _lock = threading.Lock()
 

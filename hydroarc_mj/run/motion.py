@@ -101,9 +101,11 @@ class ReferenceMotion:
                 q = np.asarray(value, dtype=float)
             except (TypeError, ValueError):
                 q = None
-            if q is None or q.shape != (3,) or not np.all(np.isfinite(q)):
-                raise ValueError(f"ReferenceMotion.{name} must be 3 finite angles [rad] (swing, boom, stick); "
-                                 f"got {value!r}")
+            if q is None or q.ndim != 1 or not q.size or not np.all(np.isfinite(q)):
+                raise ValueError(f"ReferenceMotion.{name} must be finite angles [rad], one per joint; got {value!r}")
+        if len(self.q_start) != len(self.q_goal):
+            raise ValueError(f"ReferenceMotion.q_goal must have as many angles as q_start ({len(self.q_start)}); "
+                             f"got {len(self.q_goal)}")
         for name in ("v_max", "a_max"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float, np.number)) and np.isfinite(value) and value > 0):
@@ -121,9 +123,9 @@ class ReferenceMotion:
                              f"takes 1.875 v_max / a_max = {self.ramp_time:g} s, the whole move "
                              f"{self.move_time:g} s); raise a_max or lower v_max")
 
-    def check_within(self, joint_range) -> None:
-        """ValueError naming the joint unless the whole motion lies inside ``joint_range`` ((3, 2) [rad],
-        e.g. ``HydraulicArm.joint_range``: the model it runs on).
+    def check_within(self, joint_range, joints: tuple[str, ...] = JOINT_NAMES) -> None:
+        """ValueError naming the joint unless the whole motion lies inside ``joint_range`` ((n, 2) [rad],
+        e.g. ``HydraulicArm.joint_range``: the model it runs on, whose joints are ``joints``).
 
         Every q_d(t) lies between q_start and q_goal (sigma stays in [0, 1]), so checking both ends is
         enough.
@@ -134,11 +136,15 @@ class ReferenceMotion:
         ValueError: ReferenceMotion.q_goal: stick 1 rad is outside its joint range [-2.27, -0.87] rad
         """
         rng = np.asarray(joint_range, dtype=float)
-        if rng.shape != (3, 2):
-            raise ValueError(f"joint_range must be (3, 2) [rad]; got shape {rng.shape}")
+        n = len(joints)
+        if rng.shape != (n, 2):
+            raise ValueError(f"joint_range must be ({n}, 2) [rad]; got shape {rng.shape}")
         for name in ("q_start", "q_goal"):
             q = np.asarray(getattr(self, name), dtype=float)
-            for j, joint in enumerate(JOINT_NAMES):
+            if q.shape != (n,):
+                raise ValueError(f"ReferenceMotion.{name} must have {n} angles [rad] ({', '.join(joints)}); "
+                                 f"got {len(q)}")
+            for j, joint in enumerate(joints):
                 lo, hi = rng[j]
                 if not lo <= q[j] <= hi:
                     raise ValueError(f"ReferenceMotion.{name}: {joint} {q[j]:g} rad is outside its joint range "
@@ -174,15 +180,16 @@ class ReferenceMotion:
                 self.move_time, self.t_rest, self.t_dwell, self.t_end_rest, int(self.cycles))
 
     def evaluate(self, t):
-        """(4, 3) for scalar t, (4, N, 3) for an array of N times."""
+        """(4, n) for scalar t, (4, N, n) for an array of N times."""
         return evaluate(self.args(), t)
 
 
 def evaluate(args, t):
-    """:func:`reference_eval` for the arguments ``args``: (4, 3) for scalar t, (4, N, 3) for N times."""
+    """:func:`reference_eval` for the arguments ``args``: (4, n) for scalar t, (4, N, n) for N times."""
     t_arr = np.atleast_1d(np.asarray(t, dtype=float))
-    out = np.empty((4, t_arr.size, 3))
-    tmp = np.empty((4, 3))
+    n = len(args[0])
+    out = np.empty((4, t_arr.size, n))
+    tmp = np.empty((4, n))
     for k, tk in enumerate(t_arr):
         reference_eval(tk, *args, tmp)
         out[:, k] = tmp
@@ -202,8 +209,8 @@ class Hold:
 
     def __post_init__(self):
         q = np.asarray(self.q, dtype=float)
-        if q.shape != (3,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"Hold.q must be 3 finite angles [rad]; got {self.q!r}")
+        if q.ndim != 1 or not q.size or not np.all(np.isfinite(q)):
+            raise ValueError(f"Hold.q must be finite angles [rad], one per joint; got {self.q!r}")
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"Hold.duration must be > 0 s; got {self.duration}")
 
@@ -213,8 +220,8 @@ class Hold:
 
     def args(self):
         # any valid timing: with dq = 0 the profile multiplies zero
-        return (np.asarray(self.q, float), np.zeros(3), 1.0, 0.5, 2.0, 0.0, 0.0, 0.0, 1)
+        return (np.asarray(self.q, float), np.zeros(len(self.q)), 1.0, 0.5, 2.0, 0.0, 0.0, 0.0, 1)
 
     def evaluate(self, t):
-        """(4, 3) for scalar t, (4, N, 3) for an array of N times."""
+        """(4, n) for scalar t, (4, N, n) for an array of N times."""
         return evaluate(self.args(), t)

@@ -36,9 +36,10 @@ def geometric_mean(values, floor: float = 1e-12) -> float:
 
 def settled_errors(metrics: dict) -> list:
     """max|e| after the settling time per joint of a run's metrics; NaN for a run that failed or diverged."""
+    n = len(metrics.get("joints") or JOINT_NAMES)
     if metrics.get("failed") or metrics.get("diverged"):
-        return [math.nan] * 3
-    return list(metrics.get(ERROR_KEY) or [math.nan] * 3)
+        return [math.nan] * n
+    return list(metrics.get(ERROR_KEY) or [math.nan] * n)
 
 
 FAILURE_KINDS = ("error", "diverged", "invalid_command")
@@ -99,7 +100,7 @@ def diverged_state(exc) -> dict:
 
 @dataclasses.dataclass
 class RunResult:
-    """One closed-loop run, arrays sampled at the controller rate (N samples, 3 joints)."""
+    """One closed-loop run, arrays sampled at the controller rate (N samples, n joints: ``joints``)."""
 
     case: str
     controller: str
@@ -123,9 +124,9 @@ class RunResult:
     u_max: float | None = None   # [V] the valve saturation of the run's plant (None: not known, no saturation share)
     #: (k, 2) lower/upper bounds of the estimates (the controller's theta_bounds; NaN where it gives none)
     theta_bounds: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
-    #: volume the cavitation floor has discarded since the start, per cylinder [m^3] (N, 3)
+    #: volume the cavitation floor has discarded since the start, per actuator [m^3] (N, n)
     V_cav: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
-    #: spool positions [V] (N, 3); NaN for an ideal valve (no spool)
+    #: spool positions [V] (N, n); NaN for an ideal valve (no spool)
     spool: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
     #: why the run stopped early (None: it ran to the end); ``diverged`` is its one-line text
     failure: Failure | None = None
@@ -134,17 +135,20 @@ class RunResult:
     #: the controller's payload excitation at the end [N m/kg] (controllers.payload_estimator.excitation;
     #: None where the controller has no payload estimator)
     payload_excitation: float | None = None
+    joints: tuple = JOINT_NAMES   # the machine's joint names (the columns of the arrays)
+    machine: str = "arm"          # the machine it ran on: a shipped machine's name, or its MJCF's path (load_machine)
 
     @classmethod
-    def failed(cls, case: str, controller: str, failure: Failure | BaseException) -> RunResult:
+    def failed(cls, case: str, controller: str, failure: Failure | BaseException, joints: tuple = JOINT_NAMES,
+               machine: str = "arm") -> RunResult:
         """A run that raised before it produced anything (``failure``, or the exception it raised):
         empty arrays and the failure."""
         if isinstance(failure, BaseException):
             failure = Failure.from_exception(failure)
-        e3 = np.zeros((0, 3))
+        e3 = np.zeros((0, len(joints)))
         return cls(case=case, controller=controller, t=np.zeros(0), q=e3, q_des=e3, qd=e3, qd_des=e3, u=e3, P1=e3,
                    P2=e3, F=e3, q_meas=e3, theta_hat=np.zeros((0, 0)), theta_names=(), payload=float("nan"),
-                   diverged=f"run failed: {failure.text}", failure=failure)
+                   diverged=f"run failed: {failure.text}", failure=failure, joints=tuple(joints), machine=machine)
 
     @property
     def error(self) -> str | None:
@@ -158,14 +162,16 @@ class RunResult:
     def metrics(self) -> dict:
         e = self.e
         late = self.t >= SETTLE_TIME
-        nan3 = np.full(3, np.nan)
+        nj = len(self.joints)
+        nan3 = np.full(nj, np.nan)
         out = {
             "case": self.case,
             "controller": self.controller,
-            "joints": list(JOINT_NAMES),
+            "machine": self.machine,
+            "joints": list(self.joints),
             "max_abs_e": (np.max(np.abs(e), axis=0) if e.size else nan3).tolist(),
             "rms_e": (np.sqrt(np.mean(e ** 2, axis=0)) if e.size else nan3).tolist(),
-            ERROR_KEY: (np.max(np.abs(e[late]), axis=0) if late.any() else np.full(3, np.nan)).tolist(),
+            ERROR_KEY: (np.max(np.abs(e[late]), axis=0) if late.any() else np.full(nj, np.nan)).tolist(),
             "duration": float(self.t[-1]) if self.t.size else 0.0,
             "samples": int(self.t.size),
             "wall_time_s": self.wall_time,
@@ -174,9 +180,9 @@ class RunResult:
             "payload_excitation": self.payload_excitation,
             "cavitation_samples": self.cavitation_samples,
             # volume the cavitation floor discarded over the run, per cylinder [m^3]
-            "cavitation_volume": (self.V_cav[-1] if len(self.V_cav) else np.zeros(3)).tolist(),
+            "cavitation_volume": (self.V_cav[-1] if len(self.V_cav) else np.zeros(nj)).tolist(),
             TV_KEY: (np.sum(np.abs(np.diff(self.u, axis=0)), axis=0)
-                     / max(self.t[-1] - self.t[0], 1e-12)).tolist() if self.t.size > 1 else [0.0] * 3,
+                     / max(self.t[-1] - self.t[0], 1e-12)).tolist() if self.t.size > 1 else [0.0] * nj,
         }
         out[SATURATION_KEY] = saturation_share(self.u, self.u_max)
         if self.theta_names and self.theta_hat.shape[0]:
@@ -211,5 +217,5 @@ def saturation_share(u: np.ndarray, u_max: float | None) -> list | None:
     if u_max is None:
         return None
     if not len(u):
-        return [0.0] * 3
+        return [0.0] * (u.shape[1] if u.ndim == 2 else 3)
     return np.mean(np.abs(u) >= u_max, axis=0).tolist()

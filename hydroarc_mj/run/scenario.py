@@ -58,8 +58,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator, model_validator
 
 from hydroarc_mj.arm.assets import DEFAULT_TIMESTEP, MAX_TIMESTEP
+from hydroarc_mj.arm.machine import DEFAULT_MACHINE, Machine, load_machine, shipped
 from hydroarc_mj.arm.model import MAX_PAYLOAD
-from hydroarc_mj.arm.params import ArmParams, default_params, field_names
+from hydroarc_mj.arm.params import ArmParams, field_names
 from hydroarc_mj.control import registry
 from hydroarc_mj.run.motion import ReferenceMotion
 from hydroarc_mj.run.simulate import CONTROL_DT, substeps
@@ -111,7 +112,7 @@ def split_path(path: str) -> tuple:
 
 # ------------------------------------------------------------------------------------------- schema
 Number = Annotated[float, Field(allow_inf_nan=False)]
-Triple = Annotated[list[Number], Field(min_length=3, max_length=3)]
+PerJoint = Annotated[list[Number], Field(min_length=1)]   # one value per joint of the scenario's machine
 
 
 class StrictTable(BaseModel):
@@ -148,9 +149,19 @@ def _check_param_names(values: dict, what: str) -> dict:
 
 
 class PlantTable(StrictTable):
+    machine: str = DEFAULT_MACHINE   # a shipped machine's name, or the path of a machine's MJCF
     payload: Number = 0.0
     timestep: Number = DEFAULT_TIMESTEP
     params: dict[str, Any] = {}
+
+    @field_validator("machine")
+    @classmethod
+    def _machine(cls, v):
+        try:
+            load_machine(v)
+        except ValueError as exc:
+            raise ScenarioError((), str(exc)) from None
+        return v
 
     @field_validator("payload")
     @classmethod
@@ -178,7 +189,7 @@ def _motion_table():
     fields = {}
     for f in dataclasses.fields(ReferenceMotion):
         kind = hints.get(f.name)
-        ann = Triple if kind is tuple else Number if kind is float else int if kind is int else Any
+        ann = PerJoint if kind is tuple else Number if kind is float else int if kind is int else Any
         fields[f.name] = (ann, list(f.default) if isinstance(f.default, tuple) else f.default)
     return create_model("MotionTable", __base__=StrictTable, **fields)
 
@@ -207,7 +218,7 @@ class SensorsTable(StrictTable):
 
 
 class DisturbanceTable(StrictTable):
-    torque: Triple = [0.0, 0.0, 0.0]   # [N m]
+    torque: PerJoint | None = None   # [N m] per joint; None: none
 
 
 class ControllerTable(StrictTable):
@@ -275,15 +286,26 @@ class Scenario(StrictTable):
     def _check(self):
         # the values each class checks, with the key path they came from; stored as those classes
         # normalised them (an int as a float, a scalar as three values), so equal runs read alike
-        true = _build_params(default_params(), self.plant.params, ("plant", "params"))
-        nominal = _build_params(true, self.controller.nominal, ("controller", "nominal"))
+        machine = self.machine()
+        true = _build_params(machine.params(), self.plant.params, ("plant", "params"), machine.joints)
+        nominal = _build_params(true, self.controller.nominal, ("controller", "nominal"), machine.joints)
         for table, key, params in ((self.plant, "params", true), (self.controller, "nominal", nominal)):
             given = getattr(table, key)
             if given:   # (an empty table may be the shared default instance: left alone)
                 object.__setattr__(table, key, _normalised(params, given))
+        joints = machine.joints
+        for key in ("q_start", "q_goal"):
+            if len(getattr(self.motion, key)) != machine.n:
+                raise ScenarioError(("motion", key), f"must have {machine.n} angles [rad], one per joint of machine "
+                                                     f"{machine.label()} ({', '.join(joints)}); got "
+                                                     f"{len(getattr(self.motion, key))}")
+        torque = self.disturbance.torque
+        if torque is not None and len(torque) != machine.n:
+            raise ScenarioError(("disturbance", "torque"), f"must have {machine.n} values [N m] ({', '.join(joints)}); "
+                                                           f"got {len(torque)}")
         try:
             motion = self.reference_motion()
-            motion.check_within(joint_range())
+            motion.check_within(machine.joint_range, joints)
         except ValueError as exc:
             raise _from_class_error(exc, "ReferenceMotion", ("motion",)) from None
         try:
@@ -299,11 +321,11 @@ class Scenario(StrictTable):
             except ValueError as exc:
                 raise ScenarioError(("controller", "name"), str(exc)) from None
             try:
-                registry.resolve_gain_set(self.controller.name, self.controller.gain_set)
+                registry.resolve_gain_set(self.controller.name, self.controller.gain_set, machine.name)
             except ValueError as exc:
                 raise ScenarioError(("controller", "gain_set"), str(exc)) from None
             problem = _gains_problem(self.controller.name, self.control_dt, self.controller.gain_set,
-                                     json.dumps(self.controller.gains, sort_keys=True))
+                                     json.dumps(self.controller.gains, sort_keys=True), str(machine.xml))
             if problem is not None:
                 raise ScenarioError(("controller", "gains") + problem[0], problem[1])
         return self
@@ -313,9 +335,18 @@ class Scenario(StrictTable):
     def control_dt(self) -> float:
         return 1.0 / self.controller.rate
 
+    def machine(self) -> Machine:
+        """The machine it runs on (``plant.machine``)."""
+        return load_machine(self.plant.machine)
+
+    def disturbance_torque(self) -> tuple:
+        """The constant joint torque [N m], one per joint (zeros where the scenario gives none)."""
+        torque = self.disturbance.torque
+        return tuple(torque) if torque is not None else (0.0,) * self.machine().n
+
     def plant_params(self) -> ArmParams:
-        """The true arm: the parameter file with ``plant.params`` in place."""
-        return default_params().replace(**self.plant.params)
+        """The true machine: its hydraulics file with ``plant.params`` in place."""
+        return self.machine().params().replace(**self.plant.params)
 
     def nominal_params(self) -> ArmParams:
         """What the controller believes: the true arm with ``controller.nominal`` in place."""
@@ -340,8 +371,15 @@ class Scenario(StrictTable):
         return self.override({"controller.name": name})
 
     def canonical_json(self) -> str:
-        """Everything that decides the run (not its name or description), as canonical JSON."""
-        return json.dumps(self.model_dump(exclude={"name", "description"}), sort_keys=True, separators=(",", ":"))
+        """Everything that decides the run (not its name or description), as canonical JSON. The default
+        machine and an absent disturbance are left out, so that a paper-arm run keeps the id it had before
+        scenarios named machines."""
+        data = self.model_dump(exclude={"name", "description"})
+        if data["plant"]["machine"] == DEFAULT_MACHINE:
+            del data["plant"]["machine"]
+        if data["disturbance"]["torque"] is None:
+            data["disturbance"]["torque"] = [0.0] * self.machine().n
+        return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
     def run_id(self) -> str:
         """A hash of :meth:`canonical_json`: two scenarios with the same id are the same run."""
@@ -352,11 +390,12 @@ def _normalised(params: ArmParams, given: dict) -> dict:
     return {k: plain(getattr(params, k)) for k in given}
 
 
-def _build_params(base: ArmParams, changes: dict, where: tuple) -> ArmParams:
+def _build_params(base: ArmParams, changes: dict, where: tuple, joints: tuple[str, ...]) -> ArmParams:
     try:
         return base.replace(**changes)
     except ValueError as exc:
-        raise _from_class_error(exc, "ArmParams", where) from None
+        error = _from_class_error(exc, "ArmParams", where)
+        raise ScenarioError(error.path, error.message.replace("(one per actuator)", f"({', '.join(joints)})")) from None
 
 
 def _from_class_error(exc: ValueError, cls_name: str, where: tuple) -> ScenarioError:
@@ -368,29 +407,22 @@ def _from_class_error(exc: ValueError, cls_name: str, where: tuple) -> ScenarioE
     return ScenarioError(where, text.removeprefix(f"{cls_name}: ").removeprefix(f"{cls_name}."))
 
 
-@functools.lru_cache(maxsize=1)
-def joint_range() -> np.ndarray:
-    """The joint ranges (3, 2) [rad] of the arm's compiled model (the MJCF's; no parameter changes them)."""
-    from hydroarc_mj.control.controller import NominalModel
-
-    rng = NominalModel.from_params().joint_range
-    rng.setflags(write=False)
-    return rng
-
-
-@functools.lru_cache(maxsize=1)
-def _default_nominal():
+@functools.lru_cache(maxsize=8)
+def _default_nominal(machine: str):
     from hydroarc_mj.control.controller import nominal_model
 
-    return nominal_model()
+    return nominal_model(machine=machine)
 
 
 @functools.lru_cache(maxsize=256)
-def _gains_problem(name: str, dt: float, gain_set: str | None, gains_json: str):
-    """None if controller ``name`` accepts these gains over its gain set, else (key path below gains, message)."""
+def _gains_problem(name: str, dt: float, gain_set: str | None, gains_json: str, machine: str):
+    """None if controller ``name`` accepts these gains over its gain set on ``machine`` (its MJCF's path),
+    else (key path below gains, message)."""
     gains = json.loads(gains_json)
     try:
-        registry.make_controller(name, _default_nominal(), dt, **controller_options(name, gain_set, gains)[1])
+        nominal = _default_nominal(machine)
+        registry.make_controller(name, nominal, dt,
+                                 **controller_options(name, gain_set, gains, load_machine(machine).name)[1])
     except Exception as exc:   # a plugin may raise anything for a bad option; it is bad input either way
         text = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
         m = re.search(r"unknown option\(s\) \['([^']+)'", text) or re.search(r"option (\w+)", text)
@@ -428,8 +460,8 @@ def _describe(err: dict) -> tuple[tuple, str]:
         lo, hi = ctx.get("min_length"), ctx.get("max_length")
         n = ctx.get("actual_length")
         want = f"{lo} values" if lo == hi or hi is None else f"{lo} to {hi} values"
-        if want == "3 values":
-            want = "3 values (swing, boom, stick)"
+        if hi is None and lo == 1:
+            want = "at least one value"
         return loc, f"must have {want}; got {n}"
     return loc, err["msg"]
 
@@ -539,7 +571,18 @@ def load_scenario(path, overrides: dict | None = None) -> Scenario:
     path = Path(path)
     data = read_toml(path)
     data.setdefault("name", path.stem)
+    plant = data.get("plant")
+    if isinstance(plant, dict) and isinstance(plant.get("machine"), str):
+        plant["machine"] = machine_path(plant["machine"], path.parent)
     return scenario_from_dict(data, overrides, source=path)
+
+
+def machine_path(machine: str, base: Path) -> str:
+    """A scenario's ``plant.machine`` as it is stored: a shipped machine's name as it is, an MJCF path
+    relative to the scenario file's folder ``base`` made absolute."""
+    if machine in shipped() or Path(machine).expanduser().is_absolute():
+        return machine
+    return str((base / machine).resolve())
 
 
 def to_toml_data(value):
@@ -563,8 +606,9 @@ def params_changes(params: ArmParams, base: ArmParams) -> dict:
     return out
 
 
-def controller_options(name: str, gain_set: str | None, gains: dict) -> tuple[str, dict]:
-    """(gain set name, options): the controller's gain set with ``gains`` over it."""
-    resolved, options = registry.resolve_gain_set(name, gain_set)
+def controller_options(name: str, gain_set: str | None, gains: dict, machine: str = DEFAULT_MACHINE
+                       ) -> tuple[str, dict]:
+    """(gain set name, options): the controller's gain set for ``machine`` with ``gains`` over it."""
+    resolved, options = registry.resolve_gain_set(name, gain_set, machine)
     options.update(gains)
     return resolved, options

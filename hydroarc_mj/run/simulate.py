@@ -22,7 +22,7 @@ import numpy as np
 
 from hydroarc_mj.arm.model import DEFAULT_TIMESTEP
 from hydroarc_mj.arm.native import timers_off
-from hydroarc_mj.arm.params import ArmParams
+from hydroarc_mj.arm.params import JOINT_NAMES, ArmParams
 from hydroarc_mj.arm.plant import SimulationDiverged
 from hydroarc_mj.control.controller import Controller, Kernel, Measurement
 from hydroarc_mj.run import loop
@@ -49,7 +49,7 @@ class Plant(Protocol):
         """A constant external joint torque [N m] from now on."""
 
     def sample(self) -> np.ndarray:
-        """A fresh (12,) array of the true [q, qd, P1, P2] now."""
+        """A fresh (4n,) array of the true [q, qd, P1, P2] now (n joints)."""
 
     @property
     def cylinder_force(self) -> np.ndarray:
@@ -76,7 +76,7 @@ def substeps(control_dt: float, timestep: float) -> int:
 
 def simulate(plant: Plant, controller: Controller, motion, duration: float | None = None,
              control_dt: float = CONTROL_DT, noise=None, seed: int = 0, case_name: str = "custom",
-             disturbance=(0.0, 0.0, 0.0), compiled: bool | None = None, gain_set: str | None = None,
+             disturbance=None, compiled: bool | None = None, gain_set: str | None = None,
              gains: dict | None = None) -> RunResult:
     """Run ``controller`` on ``plant`` along ``motion`` (the plant is reset at rest at its start pose).
 
@@ -97,20 +97,21 @@ def simulate(plant: Plant, controller: Controller, motion, duration: float | Non
     if not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be > 0 s; got {duration}")
     n_sub = substeps(control_dt, plant.timestep)
+    nj = len(np.atleast_1d(motion.q_start))
     plant.reset(motion.q_start)
-    plant.set_disturbance(disturbance)
+    plant.set_disturbance(np.zeros(nj) if disturbance is None else disturbance)
     rng = np.random.default_rng(seed)
     n = int(np.floor(duration / control_dt + 1e-9)) + 1
     # one block for the per-sample logs (rows LOG_ROWS), filled by one compiled call per sample
-    block = np.full((n, len(LOG_ROWS), 3), np.nan)
+    block = np.full((n, len(LOG_ROWS), nj), np.nan)
     t_log = np.full(n, np.nan)
     k_theta = len(controller.theta_names)
     theta_log = np.full((n, k_theta), np.nan)
     ref_args = motion.args()
     if noise is not None:
-        # one draw of 12 per sample: the same stream as four draws of 3 in the order q, qd, P1, P2
-        noise_scale = np.repeat([noise.q, noise.qd, noise.P, noise.P], 3)
-    draw = (lambda: None) if noise is None else (lambda: noise_scale * rng.standard_normal(12))
+        # one draw of 4n per sample: the same stream as four draws of n in the order q, qd, P1, P2
+        noise_scale = np.repeat([noise.q, noise.qd, noise.P, noise.P], nj)
+    draw = (lambda: None) if noise is None else (lambda: noise_scale * rng.standard_normal(4 * nj))
     pmin = plant.params.P_vapour + CAVITATION_MARGIN
     u_max = plant.params.u_max
     cav = 0
@@ -126,12 +127,12 @@ def simulate(plant: Plant, controller: Controller, motion, duration: float | Non
         why = "the plant has no native()" if native is None else f"controller {controller.name} offers no kernel()"
         raise ValueError(f"compiled loop asked for, but {why}")
     if kernel is not None:
-        # the noise of every sample drawn at once: the same numbers as one draw of 12 per sample
-        noise_rows = np.zeros((0, 12))
+        # the noise of every sample drawn at once: the same numbers as one draw of 4n per sample
+        noise_rows = np.zeros((0, 4 * nj))
         if noise is not None:
-            noise_rows = np.empty((n, 12))
+            noise_rows = np.empty((n, 4 * nj))
             noise_rows[0] = noise0
-            noise_rows[1:] = noise_scale * rng.standard_normal((n - 1, 12))
+            noise_rows[1:] = noise_scale * rng.standard_normal((n - 1, 4 * nj))
         status, k, cav, u = _run_kernel(kernel, controller, native, LoopRun(n, n_sub, control_dt, ref_args,
                                         noise_rows, pmin, u_max), LoopLog(block, t_log, theta_log))
         if status == loop.INVALID_COMMAND:
@@ -145,7 +146,7 @@ def simulate(plant: Plant, controller: Controller, motion, duration: float | Non
             if k:
                 x, ref, meas = _measure(plant, ref_args, t, draw())
             u = np.asarray(controller.update(t, meas), dtype=float)
-            flag = -1 if u.shape != (3,) else record(k, t, x, plant.cylinder_force, meas.q, u, ref, block, t_log,
+            flag = -1 if u.shape != (nj,) else record(k, t, x, plant.cylinder_force, meas.q, u, ref, block, t_log,
                                                     pmin, u_max)
             if flag >= 0:
                 block[k, V_CAV_ROW] = plant.cavitation_volume
@@ -176,7 +177,9 @@ def simulate(plant: Plant, controller: Controller, motion, duration: float | Non
                      failure=failure, cavitation_samples=cav,
                      V_cav=log["V_cav"], spool=log["spool"], u_max=u_max,
                      theta_true={n: plant.payload for n in controller.theta_names if n == "m_L"},
-                     gain_set=gain_set, gains=dict(gains or {}), payload_excitation=_excitation(controller, m))
+                     gain_set=gain_set, gains=dict(gains or {}), payload_excitation=_excitation(controller, m),
+                     joints=tuple(getattr(plant, "joint_names", ())) or JOINT_NAMES[:nj],
+                     machine=plant.machine.label() if hasattr(plant, "machine") else "arm")
 
 
 def _invalid_command(controller, u, t: float, block: np.ndarray, k: int) -> Failure:
@@ -204,12 +207,13 @@ def _theta_bounds(controller) -> np.ndarray:
 
 
 def _measure(plant: Plant, ref_args: tuple, t: float, noise_row):
-    """(true state x (12,), reference (4, 3), what the controller reads) at sample time t."""
-    ref = np.empty((4, 3))
-    reference_eval(t, *ref_args, ref)
+    """(true state x (4n,), reference (4, n), what the controller reads) at sample time t."""
     x = plant.sample()
+    nj = x.shape[0] // 4
+    ref = np.empty((4, nj))
+    reference_eval(t, *ref_args, ref)
     y = x if noise_row is None else x + noise_row
-    return x, ref, Measurement(y[0:3], y[3:6], y[6:9], y[9:12], ref)
+    return x, ref, Measurement(y[0:nj], y[nj:2 * nj], y[2 * nj:3 * nj], y[3 * nj:4 * nj], ref)
 
 
 def _native(plant: Plant):

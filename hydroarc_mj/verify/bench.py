@@ -361,7 +361,7 @@ def peer_closed_loop(controller: str, method: str, duration: float | None) -> di
     make = lambda: registry.make_controller(controller, nominal_model(case.nominal_params()), CONTROL_DT)
     simulate(plant, make(), reference, duration=2 * CONTROL_DT)  # compile outside the timing
     plant.nfev = 0
-    res = simulate(plant, make(), reference, duration=duration, disturbance=tuple(case.disturbance.torque))
+    res = simulate(plant, make(), reference, duration=duration, disturbance=case.disturbance_torque())
     if res.diverged:
         raise RuntimeError(f"peer {method}: {res.diverged}")
     n = res.t.size

@@ -1,7 +1,8 @@
 """``hydroarc check-machine PATH``: compile a machine (its MJCF and the hydraulics file beside it) and check
 what a user gets wrong, per actuator.
 
-For each cylinder, with the other joints at the rest pose:
+For each cylinder, with the other joints at the rest pose (a rotary motor has no stroke: its chamber
+volumes are its fixed ones, its holding pressures are checked as a cylinder's):
 
 * **stroke against the joint range**: the pin distance at both ends of the joint's range must lie inside
   the cylinder's end stops (the tendon's ``range``): a cylinder that bottoms or tops out before its joint
@@ -35,8 +36,9 @@ from hydroarc_mj.arm.assets import HOME_KEY
 from hydroarc_mj.arm.dynamics import ArmDynamics
 from hydroarc_mj.arm.hydraulics import chamber_volumes
 from hydroarc_mj.arm.hydraulics_file import hydraulics_file
+from hydroarc_mj.arm.machine import load_machine
 from hydroarc_mj.arm.model import ModelIds, build_model, retracted_lengths, set_payload, tendon_lengths
-from hydroarc_mj.arm.params import JOINT_NAMES, ArmParams
+from hydroarc_mj.arm.params import ArmParams
 from hydroarc_mj.arm.plant import holding_pressures
 
 MODEL_RTOL = 1e-9          # analytic model against MuJoCo, relative to the largest entry
@@ -50,6 +52,7 @@ class MachineError(ValueError):
 @dataclasses.dataclass
 class ActuatorRow:
     actuator: str
+    kind: str                   # "cylinder" or "motor"
     joint: str
     joint_range: tuple          # [rad]
     length_at_limits: tuple     # pin distance at the lower and upper joint limit [m]
@@ -104,11 +107,12 @@ def check_machine(mjcf) -> MachineReport:
     toml = hydraulics_file(mjcf)
     params = ArmParams.from_file(toml)   # a HydraulicsFileError (a ValueError) names the actuator and field
     try:
+        load_machine(mjcf)
         m = build_model(params, xml_path=mjcf)
     except ValueError as exc:
-        raise MachineError(f"{mjcf.name}: {exc}") from None
+        raise MachineError(f"{mjcf.name}: {exc}" if mjcf.name not in str(exc) else str(exc)) from None
     ids = ModelIds(m)
-    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in ids.actuators]
+    names = ids.actuator_names
     lo, hi = m.jnt_range[ids.joints].T
     L0 = retracted_lengths(m, params.stroke_margin)
     key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, HOME_KEY)
@@ -119,17 +123,20 @@ def check_machine(mjcf) -> MachineReport:
     force = dyn.gravity(home, 0.0) / dyn.dxdq(home)
     P1h, P2h = holding_pressures(force, params)
     rows, problems = [], []
-    for c, (act, joint) in enumerate(zip(names, JOINT_NAMES)):
+    for c, (act, joint, kind) in enumerate(zip(names, ids.joint_names, ids.kinds)):
+        table = "motors" if kind == "motor" else "cylinders"
+        sizes = f"{table}.{act}.{'displacement' if kind == 'motor' else 'A1 / A2'}"
         q_lo, q_hi = home.copy(), home.copy()
         q_lo[c], q_hi[c] = lo[c], hi[c]
         L_lo, L_hi = tendon_lengths(m, ids, q_lo)[c], tendon_lengths(m, ids, q_hi)[c]
         t = ids.tendons[c]
-        stops = tuple(m.tendon_range[t]) if m.tendon_limited[t] else (None, None)
+        stops = tuple(m.tendon_range[t]) if t >= 0 and m.tendon_limited[t] else (None, None)
         x_range = (min(L_lo, L_hi) - L0[c], max(L_lo, L_hi) - L0[c])
         x_top = max(x_range[1], stops[1] - L0[c]) if stops[1] is not None else x_range[1]
+        sweep = 0.0 if kind == "motor" else 1.0   # a motor's volumes are fixed
         V1, _ = chamber_volumes(0.0, params.A1[c], params.A2[c], params.Vh1[c], params.Vh2[c])
-        _, V2 = chamber_volumes(x_top, params.A1[c], params.A2[c], params.Vh1[c], params.Vh2[c])
-        rows.append(ActuatorRow(act, joint, (lo[c], hi[c]), (L_lo, L_hi), stops, x_range, (V1, V2),
+        _, V2 = chamber_volumes(sweep * x_top, params.A1[c], params.A2[c], params.Vh1[c], params.Vh2[c])
+        rows.append(ActuatorRow(act, kind, joint, (lo[c], hi[c]), (L_lo, L_hi), stops, x_range, (V1, V2),
                                 (P1h[c], P2h[c])))
         if stops[0] is not None:
             for q_name, L in (("lower", L_lo), ("upper", L_hi)):
@@ -142,15 +149,15 @@ def check_machine(mjcf) -> MachineReport:
                                     f"(pin distance {L:.4f} m there, end stop {stops[1]:.4f} m): raise the tendon "
                                     f"range or narrow the joint {joint}'s range")
         if not V1 > 0:
-            problems.append(f"{act}: cylinders.{act}.Vh1: the bore-side volume at x = 0 is {V1:.3g} m^3: must be > 0")
+            problems.append(f"{act}: {table}.{act}.Vh1: the bore-side volume at x = 0 is {V1:.3g} m^3: must be > 0")
         if not V2 > 0:
-            problems.append(f"{act}: cylinders.{act}.Vh2: the rod-side volume Vh2 - A2 x is {V2:.3g} m^3 at the "
+            problems.append(f"{act}: {table}.{act}.Vh2: the rod-side volume Vh2 - A2 x is {V2:.3g} m^3 at the "
                             f"longest stroke x = {x_top:.4f} m: must stay > 0 (Vh2 > {params.A2[c] * x_top:.4g} m^3)")
         for name, P in (("P1", P1h[c]), ("P2", P2h[c])):
             if not params.Pr < P < params.Ps:
                 problems.append(f"{act}: holding pressure {name} = {P / 1e6:.3f} MPa at home lies outside (Pr, Ps) = "
                                 f"({params.Pr / 1e6:g}, {params.Ps / 1e6:g}) MPa: the supply cannot hold the machine "
-                                f"there (supply.Ps, or cylinders.{act}.A1 / A2)")
+                                f"there (supply.Ps, or {sizes})")
     err = _model_error(m, ids, dyn, home)
     if not err <= MODEL_RTOL:
         problems.append(f"machine: the analytic model differs from MuJoCo's by {err:.2e} (relative; at most "
@@ -163,8 +170,15 @@ def report_text(report: MachineReport) -> str:
     """The report as the command prints it: a table per actuator, the model check, the problems."""
     lines = [f"machine {report.mjcf} with {report.hydraulics.name}", ""]
     for r in report.rows:
+        if r.kind == "motor":
+            lines += [f"{r.actuator} (motor, joint {r.joint})",
+                      f"  joint range [rad]            {r.joint_range[0]:.4f} .. {r.joint_range[1]:.4f}",
+                      f"  shaft angle at limits [rad]  {r.length_at_limits[0]:.4f}, {r.length_at_limits[1]:.4f}",
+                      f"  fixed V1, V2 [m^3]           {r.volumes_min[0]:.4g}, {r.volumes_min[1]:.4g}",
+                      f"  holding P1, P2 at home [MPa] {r.holding[0] / 1e6:.3f}, {r.holding[1] / 1e6:.3f}", ""]
+            continue
         stops = "none" if r.end_stops[0] is None else f"{r.end_stops[0]:.4f} .. {r.end_stops[1]:.4f}"
-        lines += [f"{r.actuator} (joint {r.joint})",
+        lines += [f"{r.actuator} (cylinder, joint {r.joint})",
                   f"  joint range [rad]            {r.joint_range[0]:.4f} .. {r.joint_range[1]:.4f}",
                   f"  pin distance at limits [m]   {r.length_at_limits[0]:.4f}, {r.length_at_limits[1]:.4f}",
                   f"  end stops [m]                {stops}",

@@ -32,7 +32,8 @@ def test_the_paper_arms_file_is_beside_its_mjcf_and_names_its_cylinder_actuators
 
 
 def test_every_armparams_field_has_a_table_and_a_unit():
-    assert set(FIELDS) == set(field_names())
+    # a motor's displacement is its A1 and A2; the actuators' kinds come from the MJCF, not the file
+    assert set(FIELDS) - {"displacement"} == set(field_names()) - {"kinds"}
     assert all(f.unit or f.kind is str for f in FIELDS.values())
     assert set(required_field_names()) <= set(FIELDS)
 
@@ -54,7 +55,7 @@ def test_section_defaults_and_per_actuator_values(tmp_path):
     (lambda t: t.replace("[cylinders.stick_cyl]\n", "[cylinders.stick_cyl]\nu_max = 5.0\n"),
      r"cylinders.stick_cyl.u_max: is one value for the whole machine: set it in \[valves\]"),
     (lambda t: t.replace("[cylinders.stick_cyl]\n", "[cylinders.stick_cyl]\nbore = 0.05\n"),
-     r"cylinders.stick_cyl.bore: unknown field; an actuator may set \['A1', 'A2'"),
+     r"cylinders.stick_cyl.bore: unknown field; a cylinder may set \['A1', 'A2'"),
     (lambda t: t + "\n[cylinders.bucket_cyl]\nA1 = 1e-3\n",
      r"cylinders.bucket_cyl: no cylinder actuator of that name in the MJCF; its cylinder actuators are "
      r"\['swing_cyl', 'boom_cyl', 'stick_cyl'\]"),

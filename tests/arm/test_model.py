@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import itertools
 import warnings
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -17,15 +16,17 @@ import pytest
 from scipy.stats import qmc
 
 from hydroarc_mj.arm import callbacks
+from hydroarc_mj.arm.machine import load_machine, shipped
 from hydroarc_mj.arm.model import MJCF_DIR, ModelIds, arm_spec, build_model, compile_spec, configure_model, set_payload
 
-SCENES = sorted(MJCF_DIR.glob("scene*.xml"))
+SCENES = sorted(shipped())   # every shipped machine, compiled as the plant compiles it (its scene)
 DURATION = 2.0      # [s]
 HOLD = 0.05         # [s] each command is held this long (a fresh command every plant step is just noise)
+MOVED = {"arm": 0.1, "excavator": 0.02}   # [rad] the least each joint must move under those commands
 
 
 def test_there_is_a_scene():
-    assert SCENES, f"no scene*.xml in {MJCF_DIR}"
+    assert "arm" in SCENES and load_machine("arm").scene.name == "arm_scene.xml", f"machines in {MJCF_DIR}: {SCENES}"
 
 
 @pytest.fixture
@@ -40,11 +41,11 @@ def mujoco_messages():
     mujoco.set_mju_user_warning(previous)
 
 
-@pytest.mark.parametrize("scene", SCENES, ids=lambda p: Path(p).name)
+@pytest.mark.parametrize("scene", SCENES)
 def test_scene_compiles_and_steps_without_warnings(scene, mujoco_messages):
     got, py = mujoco_messages
-    m = build_model(xml_path=scene)
-    assert not got and not py, f"compiling {scene.name}: {got} {[str(w.message) for w in py]}"
+    m = load_machine(scene).build()
+    assert not got and not py, f"compiling {scene}: {got} {[str(w.message) for w in py]}"
     ids = ModelIds(m)
     d = mujoco.MjData(m)
     mujoco.mj_resetData(m, d)
@@ -65,8 +66,9 @@ def test_scene_compiles_and_steps_without_warnings(scene, mujoco_messages):
     assert not problems, f"{scene.name}: MuJoCo warnings (name: count) {problems}"
     assert not got, f"{scene.name}: {got}"
     assert np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.act))
-    # the commands must have driven every joint (into its end stops, as it happens), not left it parked
-    assert np.all(np.ptp(q_seen, axis=0) > 0.1), np.ptp(q_seen, axis=0)
+    # the commands must have driven every joint, not left it parked: the arm into its end stops (each joint's
+    # range of motion here 0.36-0.75 rad); the excavator's valves move it slower (0.027-0.072 rad in these 2 s)
+    assert np.all(np.ptp(q_seen, axis=0) > MOVED[scene]), np.ptp(q_seen, axis=0)
 
 
 # ---------------------------------------------------------------------------------------- drawn-only geometry
@@ -135,7 +137,7 @@ def test_visual_geoms_leave_the_rigid_body_unchanged():
 
 
 def test_open_loop_run_is_bit_identical_without_visual_geoms(monkeypatch):
-    from hydroarc_mj.arm import plant
+    from hydroarc_mj.arm import machine, plant
 
     t = np.arange(0.0, 0.5, 1e-3)
     u = np.column_stack([1.5 * np.sin(7 * t), 1.0 * np.sin(5 * t + 1), -1.2 * np.sin(9 * t)])
@@ -150,7 +152,8 @@ def test_open_loop_run_is_bit_identical_without_visual_geoms(monkeypatch):
         return np.array(log)
 
     with_geoms = run()
-    monkeypatch.setattr(plant, "build_model", stripped_model)
+    monkeypatch.setattr(machine, "build_model",
+                        lambda params, payload, xml_path, timestep: stripped_model(params, payload, timestep))
     without = run()
     assert np.ptp(with_geoms[:, :3], axis=0).min() > 0.01, "the valves must move every joint"
     np.testing.assert_array_equal(with_geoms, without)

@@ -90,7 +90,7 @@ def test_unknown_key_in_file(tmp_path):
     text = PARAM_FILE.read_text() + "\n[extra]\nbogus = 1.0\n"
     f = tmp_path / "p.toml"
     f.write_text(text)
-    with pytest.raises(ValueError, match=r"p.toml: extra: unknown table; the tables are \['cylinders', 'fluid'"):
+    with pytest.raises(ValueError, match=r"p.toml: extra: unknown table; the tables are \['cylinders', 'motors', "):
         ArmParams.from_file(f)
 
 

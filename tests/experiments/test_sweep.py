@@ -67,10 +67,10 @@ def write(folder: Path, text: str, name: str = "sweep.toml") -> Path:
 BAD = [
     ('grids = {}\n', 'grids: unknown key; allowed here'),
     ('controllers = ["pid"]\n[grid]\n"plant.paylod" = [1.0]\n',
-     'grid."plant.paylod" = 1.0: plant.paylod: unknown key; allowed here: payload, timestep, params'),
+     'grid."plant.paylod" = 1.0: plant.paylod: unknown key; allowed here: machine, payload, timestep, params'),
     ('controllers = ["pid"]\n[grid]\n"plant.payload" = [0, -5]\n',
-     'grid."plant.payload" = -5: plant.payload: must be in [0, 1000] kg; got -5'),
-    ('controllers = ["pid"]\n[grid]\n"plant.payload" = []\n', 'grid."plant.payload": must have 1 values'),
+     'grid."plant.payload" = -5: plant.payload: must be in [0, 100000] kg; got -5'),
+    ('controllers = ["pid"]\n[grid]\n"plant.payload" = []\n', 'grid."plant.payload": must have at least one value'),
     ('controllers = ["pid", "nope"]\n', "controller 'nope': controller.name: unknown controller 'nope'"),
     ('controllers = ["pid"]\n[monte_carlo]\nsamples = 50\n"plant.payload" = { normal = [10.0, 20.0] }\n',
      'monte_carlo."plant.payload" = -'),
@@ -82,7 +82,7 @@ BAD = [
     ('controllers = ["pid"]\n[grid]\n"controller.name" = ["pid"]\n', 'grid."controller.name": cannot be varied'),
     ('base = "missing.toml"\ncontrollers = ["pid"]\n', "base: no such file"),
     ('[base]\nduration = 0.6\n', "controllers: required: the base scenario names no controller"),
-    ('controllers = ["pid"]\n[base.plant]\npayload = -1.0\n', "base.plant.payload: must be in [0, 1000] kg; got -1"),
+    ('controllers = ["pid"]\n[base.plant]\npayload = -1.0\n', "base.plant.payload: must be in [0, 100000] kg; got -1"),
     ('controllers = ["observer", "pid"]\n[gains.pid]\nK2 = [1.0, 2.0, 3.0]\n',
      "gains.pid: controller.gains.K2: controller 'pid': unknown option(s) ['K2']"),
 ]

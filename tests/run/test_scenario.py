@@ -32,11 +32,11 @@ def write(tmp_path, text, name="s.toml"):
 # ----------------------------------------------------------------------------- bad input
 BAD = [
     # (file body, key path and message the one line must hold)
-    ("[plant]\npaylod = 1.0\n", "plant.paylod: unknown key; allowed here: payload, timestep, params"),
+    ("[plant]\npaylod = 1.0\n", "plant.paylod: unknown key; allowed here: machine, payload, timestep, params"),
     ("[plant]\nparams = { bogus = 1 }\n", "plant.params.bogus: unknown parameter; the ArmParams fields are ['A1'"),
     ("[plant]\npayload = \"heavy\"\n", 'plant.payload: must be a number; got "heavy"'),
     ("[plant]\npayload = true\n", "plant.payload: must be a number; got true"),
-    ("[plant]\npayload = -5.0\n", "plant.payload: must be in [0, 1000] kg; got -5"),
+    ("[plant]\npayload = -5.0\n", "plant.payload: must be in [0, 100000] kg; got -5"),
     ("[plant]\ntimestep = 0.5\n", "plant.timestep: must be in (0, 0.01] s; got 0.5"),
     ("[plant]\nparams = { beta_e = -1.0 }\n", "plant.params.beta_e: must be > 0; got -1.0"),
     ("[plant]\nparams = { beta_e = \"soft\" }\n", "plant.params.beta_e: must be a number; got 'soft'"),
@@ -48,14 +48,16 @@ BAD = [
     ("[motion]\nq_goal = [0.0, 0.0, 1.0]\n",
      "motion.q_goal: stick 1 rad is outside its joint range [-2.27, -0.87] rad"),
     ("[motion]\nq_goal = [0.0, \"up\", -1.0]\n", 'motion.q_goal[1]: must be a number; got "up"'),
-    ("[motion]\nq_goal = [0.0, -1.0]\n", "motion.q_goal: must have 3 values (swing, boom, stick); got 2"),
+    ("[motion]\nq_goal = [0.0, -1.0]\n",
+     "motion.q_goal: must have 3 angles [rad], one per joint of machine arm (swing, boom, stick); got 2"),
     ("[motion]\nv_max = 0.0\n", "motion.v_max: must be > 0 and finite; got 0.0"),
     ("[motion]\nv_max = -0.5\n", "motion.v_max: must be > 0 and finite; got -0.5"),
     ("[motion]\ncycles = 1.5\n", "motion.cycles: must be an integer; got 1.5"),
     ("[motion]\nspeed = 1.0\n", "motion.speed: unknown key; allowed here: q_start, q_goal, v_max, a_max, t_rest"),
     ("[sensors]\nnoise = { q = -1e-5 }\n", "sensors.noise.q: must be a standard deviation >= 0; got -1e-05"),
     ("[sensors]\nnoise = { Q = 1e-5 }\n", "sensors.noise.Q: unknown key; allowed here: q, qd, P"),
-    ("[disturbance]\ntorque = [1.0, 2.0]\n", "disturbance.torque: must have 3 values (swing, boom, stick); got 2"),
+    ("[disturbance]\ntorque = [1.0, 2.0]\n",
+     "disturbance.torque: must have 3 values [N m] (swing, boom, stick); got 2"),
     ("[controller]\nname = \"nope\"\n",
      "controller.name: unknown controller 'nope'; registered controllers: ['backstepping', 'independent'"),
     ("[controller]\nname = \"observer\"\ngains = { K2 = [1.0, 2.0] }\n",
@@ -96,9 +98,9 @@ def test_the_python_api_refuses_the_same_with_value_errors():
         ArmParams.from_file(bogus=1)
     with pytest.raises(ValueError, match=r"unknown option\(s\) \['gain'\]; its options are \['kp'"):
         run_case("no_load", "pid", gains="paper", duration=0.01, controller_options={"gain": 1.0})
-    with pytest.raises(ValueError, match=r"plant\.payload: must be in \[0, 1000\] kg; got -1"):
+    with pytest.raises(ValueError, match=r"plant\.payload: must be in \[0, 100000\] kg; got -1"):
         CASES["load"].override({"plant.payload": -1.0})
-    with pytest.raises(ValueError, match=r"ReferenceMotion\.q_start must be 3 finite angles"):
+    with pytest.raises(ValueError, match=r"ReferenceMotion\.q_start must be finite angles \[rad\], one per joint"):
         ReferenceMotion(q_start=(0.0, np.nan, -1.5))
     with pytest.raises(ScenarioError, match=r"controller\.name: required"):
         run_scenario(CASES["no_load"])

@@ -67,7 +67,7 @@ def test_a_machine_that_cannot_be_built_is_an_error(machine, tmp_path):
 def test_the_command_exits_0_on_the_shipped_arm_and_2_on_a_broken_one(machine, capsys):
     assert cli.main(["check-machine", "arm"]) == 0
     out = capsys.readouterr().out
-    assert "boom_cyl (joint boom)" in out and "ok: no problem found" in out
+    assert "boom_cyl (cylinder, joint boom)" in out and "ok: no problem found" in out
     assert cli.main(["check-machine", str(machine(toml=lambda t: t.replace("Vh2 = 8.7237e-4", "Vh2 = 2.0e-4")))]) == 2
     assert "1 problem(s):\n  boom_cyl: cylinders.boom_cyl.Vh2" in capsys.readouterr().out
     assert cli.main(["check-machine", str(machine(toml=lambda t: t.replace("Pr = 0.0 ", "Pr = 8.0e6 ")))]) == 2
