@@ -84,6 +84,34 @@ def test_committed_tuned_gains_reproduce_their_recorded_objective(name):
     assert record["objective"] <= record["objective_paper"] or not record["paper_feasible"]
 
 
+EXCAVATOR_TUNED = sorted(tuned_records("excavator"))
+
+
+@pytest.mark.parametrize("name", EXCAVATOR_TUNED)
+def test_the_excavators_tuned_gains_reproduce_their_recorded_objective(name):
+    """controllers/tuned_gains.excavator.toml: each record, evaluated again on the excavator's training cases,
+    gives its objective and constraints (to 1e-9), under the one budget, and beats or equals the paper gains."""
+    record = tuned_records("excavator")[name]
+    assert record["machine"] == "excavator" and "--machine excavator" in record["command"]
+    ev = tuning.evaluate(name, dict(record["gains"]), machine="excavator")
+    assert ev.objective == pytest.approx(record["objective"], rel=1e-9, abs=0)
+    for key, value in record["constraints"].items():
+        assert ev.constraints[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    assert ev.feasible
+    assert record["trials"] == tuned_records()[BUILTIN[0]]["trials"], "the paper arm's trial budget"
+    assert record["objective"] <= record["objective_paper"] or not record["paper_feasible"]
+
+
+def test_search_spaces_on_the_excavator_are_sized_and_scaled():
+    """n = 4 entries per joint; a torque-unit range scaled per joint by the machine (the swing's by its drive's
+    torque, 24.7x the arm's median), the others as on the arm."""
+    arm, exc = tuning.search_space("backstepping"), tuning.search_space("backstepping", "excavator")
+    assert exc["K2"].size == 4 and exc["K3"].size == 4 and exc["K3"].low == arm["K3"].low
+    assert exc["K2"].low[0] == pytest.approx(arm["K2"].low * 24.6857602, rel=1e-6)
+    start = tuning.default_params_of("backstepping", exc, "excavator")
+    assert start["K3[3]"] == 300.0 and start["K2[0]"] == pytest.approx(12000.0 * 24.6857602, rel=1e-6)
+
+
 def test_tuned_gains_are_the_default_and_paper_gains_one_option_away(tmp_path, capsys):
     record = tuned_records()["backstepping"]
     tuned = run_case("no_load", "backstepping", duration=0.6)
