@@ -15,11 +15,12 @@ from importlib import resources
 
 TUNED_FILE = "tuned_gains.toml"
 DEFAULT_MACHINE = "arm"   # the paper arm, whose file is TUNED_FILE
+MACHINE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")   # a shipped machine's name (a user's is its MJCF's path)
 
 
 def tuned_file(machine: str = DEFAULT_MACHINE) -> str:
     """The file name of a machine's tuned gains: TUNED_FILE for the paper arm, tuned_gains.<machine>.toml else."""
-    if not isinstance(machine, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", machine):
+    if not isinstance(machine, str) or not MACHINE_NAME.fullmatch(machine):
         raise ValueError(f"a machine name must be letters, digits, '_', '-' or '.'; got {machine!r}")
     return TUNED_FILE if machine == DEFAULT_MACHINE else f"tuned_gains.{machine}.toml"
 
@@ -45,8 +46,11 @@ def _records(name: str) -> dict:
 
 def committed_gain_sets(name: str, machine: str = DEFAULT_MACHINE) -> dict[str, dict]:
     """{"paper": {}, "tuned": options} for controller ``name`` on ``machine`` ("tuned" only where the
-    machine's file has it)."""
+    machine's file has it). A machine named by its MJCF's path (a user's own, even one whose file is called
+    like a shipped one) has the "paper" set only."""
     sets = {"paper": {}}
+    if not MACHINE_NAME.fullmatch(machine):
+        return sets
     record = tuned_records(machine).get(name)
     if record is not None:
         sets["tuned"] = dict(record["gains"])

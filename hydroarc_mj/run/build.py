@@ -97,7 +97,7 @@ def run_scenario(scenario: Scenario, compiled: bool | None = None) -> RunResult:
     machine = scenario.machine()
     arm = HydraulicArm(payload=scenario.plant.payload, params=scenario.plant_params(), timestep=scenario.plant.timestep,
                        machine=machine)
-    gain_set, options = controller_options(spec.name, spec.gain_set, spec.gains, machine.name)
+    gain_set, options = controller_options(spec.name, spec.gain_set, spec.gains, machine.label())
     ctrl = registry.make_controller(spec.name, nominal_model(scenario.nominal_params(), machine), scenario.control_dt,
                                     **options)
     return simulate(arm, ctrl, scenario.reference_motion(), duration=scenario.duration, control_dt=scenario.control_dt,

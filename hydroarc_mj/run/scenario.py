@@ -321,7 +321,7 @@ class Scenario(StrictTable):
             except ValueError as exc:
                 raise ScenarioError(("controller", "name"), str(exc)) from None
             try:
-                registry.resolve_gain_set(self.controller.name, self.controller.gain_set, machine.name)
+                registry.resolve_gain_set(self.controller.name, self.controller.gain_set, machine.label())
             except ValueError as exc:
                 raise ScenarioError(("controller", "gain_set"), str(exc)) from None
             problem = _gains_problem(self.controller.name, self.control_dt, self.controller.gain_set,
@@ -422,7 +422,7 @@ def _gains_problem(name: str, dt: float, gain_set: str | None, gains_json: str, 
     try:
         nominal = _default_nominal(machine)
         registry.make_controller(name, nominal, dt,
-                                 **controller_options(name, gain_set, gains, load_machine(machine).name)[1])
+                                 **controller_options(name, gain_set, gains, load_machine(machine).label())[1])
     except Exception as exc:   # a plugin may raise anything for a bad option; it is bad input either way
         text = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
         m = re.search(r"unknown option\(s\) \['([^']+)'", text) or re.search(r"option (\w+)", text)

@@ -64,3 +64,14 @@ def test_the_run_command_takes_a_machine(tmp_path, capsys):
     assert '"machine": "excavator"' in capsys.readouterr().out
     assert cli.main(["run", "load", "--machine", "digger", "--controller", "pid", "--out", str(tmp_path / "x")]) == 2
     assert "hydroarc run: --machine: machine 'digger' is neither" in capsys.readouterr().err
+
+
+def test_a_users_machine_does_not_take_a_shipped_machines_tuned_gains(tmp_path):
+    """Gain sets belong to a shipped machine: a user's MJCF whose file is also called excavator.xml gets the
+    paper gains (sized for it), the shipped excavator its tuned ones."""
+    for suffix in (".xml", ".toml"):
+        shutil.copy(MJCF_DIR / f"excavator{suffix}", tmp_path / f"excavator{suffix}")
+    shipped = get_case("load", "excavator").override({"controller.name": "observer", "duration": 0.05})
+    mine = shipped.override({"plant.machine": str(tmp_path / "excavator.xml")})
+    assert run_scenario(shipped).gain_set == "tuned"
+    assert run_scenario(mine).gain_set == "paper"
