@@ -20,7 +20,7 @@ import numpy as np
 from hydroarc_mj.arm import callbacks
 from hydroarc_mj.arm.assets import HOME_KEY, MJCF_DIR
 from hydroarc_mj.arm.hydraulics_file import hydraulics_file, read_bounds
-from hydroarc_mj.arm.model import ModelIds, add_sensors, build_model
+from hydroarc_mj.arm.model import ModelIds, build_model
 from hydroarc_mj.arm.params import ArmParams
 
 DEFAULT_MACHINE = "arm"
@@ -101,14 +101,12 @@ def _load(xml: Path) -> Machine:
     if not toml.is_file():
         raise ValueError(f"machine {xml}: no hydraulics file {toml.name} beside it (docs/machines.md)")
     scene = xml.with_name(f"{xml.stem}_scene.xml")
-    spec = mujoco.MjSpec.from_file(str(xml))
     try:
-        add_sensors(spec)
         with callbacks.for_compile():
-            m = spec.compile()
+            m = mujoco.MjModel.from_xml_path(str(xml))
+        ids = ModelIds(m, sensors=False)
     except ValueError as exc:
         raise ValueError(f"machine {xml.name}: {exc}") from None
-    ids = ModelIds(m)
     key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, HOME_KEY)
     if key < 0:
         raise ValueError(f'machine {xml.name}: no keyframe <key name="{HOME_KEY}"> (the rest pose)')

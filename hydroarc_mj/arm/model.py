@@ -75,7 +75,8 @@ class ModelIds:
     name (:func:`arm_spec` adds those a machine's MJCF lacks).
     """
 
-    def __init__(self, m: mujoco.MjModel):
+    def __init__(self, m: mujoco.MjModel, sensors: bool = True):
+        """``sensors=False``: the parts alone, for a model compiled before :func:`add_sensors`."""
         n = lambda t, s: mujoco.mj_name2id(m, t, s)
         J, A, B, S, SE = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_ACTUATOR, mujoco.mjtObj.mjOBJ_BODY,
                           mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_SENSOR)
@@ -108,6 +109,8 @@ class ModelIds:
         if self.payload < 0:
             raise ValueError(f"the MJCF has no body {PAYLOAD_BODY!r} (the payload: a point mass the plant sets)")
         self.tip = n(S, "tip")
+        if not sensors:
+            return
 
         def sens(name):
             sid = n(SE, name)
@@ -128,23 +131,26 @@ class ModelIds:
         return len(self.joints)
 
 
-def add_sensors(spec: mujoco.MjSpec) -> None:
+def add_sensors(spec: mujoco.MjSpec) -> ModelIds:
     """Add the sensors hydroarc reads that the spec lacks: ``q_<joint>``, ``qd_<joint>`` (joint position and
     velocity), ``L_<joint>``, ``Ld_<joint>`` (a cylinder's tendon length and velocity, a motor's shaft angle
-    and speed) and ``tip_pos`` (site ``tip``, else the payload body)."""
+    and speed) and ``tip_pos`` (site ``tip``, else the payload body). Returns the machine's parts as the
+    spec compiled before (:class:`ModelIds` without sensors; its ids index the spec's actuators too)."""
     have = {sen.name for sen in spec.sensors}
     T, O = mujoco.mjtSensor, mujoco.mjtObj
     with callbacks.for_compile():
-        ids = _plain_ids(spec.compile())
-    for joint, act, tendon in zip(ids["joints"], ids["actuators"], ids["tendons"]):
+        m = spec.compile()
+    ids = ModelIds(m, sensors=False)
+    for joint, act, tendon in zip(ids.joint_names, ids.actuator_names, ids.tendons):
         wanted = [(f"q_{joint}", T.mjSENS_JOINTPOS, O.mjOBJ_JOINT, joint),
                   (f"qd_{joint}", T.mjSENS_JOINTVEL, O.mjOBJ_JOINT, joint)]
-        if tendon is None:
+        if tendon < 0:
             wanted += [(f"L_{joint}", T.mjSENS_ACTUATORPOS, O.mjOBJ_ACTUATOR, act),
                        (f"Ld_{joint}", T.mjSENS_ACTUATORVEL, O.mjOBJ_ACTUATOR, act)]
         else:
-            wanted += [(f"L_{joint}", T.mjSENS_TENDONPOS, O.mjOBJ_TENDON, tendon),
-                       (f"Ld_{joint}", T.mjSENS_TENDONVEL, O.mjOBJ_TENDON, tendon)]
+            name = mujoco.mj_id2name(m, O.mjOBJ_TENDON, int(tendon))
+            wanted += [(f"L_{joint}", T.mjSENS_TENDONPOS, O.mjOBJ_TENDON, name),
+                       (f"Ld_{joint}", T.mjSENS_TENDONVEL, O.mjOBJ_TENDON, name)]
         for name, kind, objtype, objname in wanted:
             if name not in have:
                 spec.add_sensor(name=name, type=kind, objtype=objtype, objname=objname)
@@ -154,28 +160,7 @@ def add_sensors(spec: mujoco.MjSpec) -> None:
             spec.add_sensor(name="tip_pos", type=T.mjSENS_FRAMEPOS, objtype=O.mjOBJ_SITE, objname="tip")
         else:
             spec.add_sensor(name="tip_pos", type=T.mjSENS_FRAMEPOS, objtype=O.mjOBJ_BODY, objname=PAYLOAD_BODY)
-
-
-def _plain_ids(m: mujoco.MjModel) -> dict:
-    """Names of the joints, actuators and (cylinders') tendons of a model compiled without sensors."""
-    acts = hydraulic_actuators(m)
-    if acts.size == 0:
-        raise ValueError("the MJCF has no hydraulic actuator (a `general` of class \"cylinder\" on a spatial "
-                         "tendon, or of class \"motor\" on a hinge joint: docs/machines.md)")
-    name = lambda t, i: mujoco.mj_id2name(m, t, int(i))
-    O = mujoco.mjtObj
-    out = {"joints": [], "actuators": [], "tendons": []}
-    for a in acts:
-        act = name(O.mjOBJ_ACTUATOR, a)
-        if m.actuator_trntype[a] == int(mujoco.mjtTrn.mjTRN_JOINT):
-            out["joints"].append(name(O.mjOBJ_JOINT, m.actuator_trnid[a, 0]))
-            out["tendons"].append(None)
-        else:
-            t = m.actuator_trnid[a, 0]
-            out["joints"].append(name(O.mjOBJ_JOINT, cylinder_joint(m, t, act)))
-            out["tendons"].append(name(O.mjOBJ_TENDON, t))
-        out["actuators"].append(act)
-    return out
+    return ids
 
 
 def tendon_lengths(m: mujoco.MjModel, ids: ModelIds, q) -> np.ndarray:
@@ -191,14 +176,14 @@ def tendon_lengths(m: mujoco.MjModel, ids: ModelIds, q) -> np.ndarray:
     return out
 
 
-def retracted_lengths(m: mujoco.MjModel, stroke_margin: float) -> np.ndarray:
+def retracted_lengths(m: mujoco.MjModel, stroke_margin: float, ids: ModelIds | None = None) -> np.ndarray:
     """Each actuator's length at x = 0: a cylinder's shortest pin distance over its joint's range minus
     the margin; 0 for a motor (x is its shaft angle).
 
     Each cylinder length depends on its own joint only and is monotonic over the range, so the
     shortest length is at one end of the range.
     """
-    ids = ModelIds(m)
+    ids = ModelIds(m) if ids is None else ids
     lo = m.jnt_range[ids.joints, 0]
     hi = m.jnt_range[ids.joints, 1]
     out = np.minimum(tendon_lengths(m, ids, lo), tendon_lengths(m, ids, hi)) - stroke_margin
@@ -232,22 +217,18 @@ def arm_spec(params: ArmParams | None = None, xml_path: str | Path = SCENE_XML,
     """
     params = default_params() if params is None else params
     spec = mujoco.MjSpec.from_file(str(xml_path))
-    add_sensors(spec)
+    ids = add_sensors(spec)
     spec.nuser_actuator = N_CYLINDER_PARAMS
     h = spec.option.timestep if timestep is None else float(timestep)
     n_delay = _delay_steps(params.valve_delay, h)
     ideal_relief = params.relief_pressure > 0 and params.relief_gain == np.inf
-    acts = [a for a in spec.actuators if a.dyntype == mujoco.mjtDyn.mjDYN_USER
-            and a.biastype == mujoco.mjtBias.mjBIAS_USER and a.trntype in (mujoco.mjtTrn.mjTRN_TENDON,
-                                                                           mujoco.mjtTrn.mjTRN_JOINT)]
-    if len(acts) != params.n:
-        raise ValueError(f"{Path(xml_path).name}: {len(acts)} hydraulic actuators {[a.name for a in acts]}, but the "
+    if ids.n != params.n:
+        raise ValueError(f"{Path(xml_path).name}: {ids.n} hydraulic actuators {list(ids.actuator_names)}, but the "
                          f"parameters are for {params.n} (kinds {list(params.kinds)})")
-    for act, kind in zip(acts, params.kinds):
-        is_motor = act.trntype == mujoco.mjtTrn.mjTRN_JOINT
-        if is_motor != (kind == "motor"):
-            raise ValueError(f"actuator {act.name!r} is a {'motor' if is_motor else 'cylinder'} in the MJCF but a "
-                             f"{kind} in the parameters")
+    for a, name, is_kind, kind in zip(ids.actuators, ids.actuator_names, ids.kinds, params.kinds):
+        if is_kind != kind:
+            raise ValueError(f"actuator {name!r} is a {is_kind} in the MJCF but a {kind} in the parameters")
+        act = spec.actuators[int(a)]
         act.ctrllimited = True
         act.ctrlrange = (-params.u_max, params.u_max)
         act.actdim = N_BASE_ACT + spool_order(params)
@@ -284,7 +265,7 @@ def configure_model(m: mujoco.MjModel, params: ArmParams | None = None, payload:
     if timestep is not None:
         m.opt.timestep = timestep
     ids = ModelIds(m)
-    m.actuator_user[ids.actuators] = pack_params(params, retracted_lengths(m, params.stroke_margin),
+    m.actuator_user[ids.actuators] = pack_params(params, retracted_lengths(m, params.stroke_margin, ids),
                                                  params.coulomb_friction, m.opt.timestep)
     if params.viscous_friction is not None:
         cyl = ~ids.motor

@@ -13,7 +13,7 @@ from hydroarc_mj.arm.dynamics import ArmDynamics
 from hydroarc_mj.arm.hydraulics import CylinderAct, spool_order
 from hydroarc_mj.arm.machine import Machine, load_machine
 from hydroarc_mj.arm.model import ModelIds, set_payload
-from hydroarc_mj.arm.params import ArmParams
+from hydroarc_mj.arm.params import JOINT_NAMES, ArmParams
 
 
 class NativePlant(NamedTuple):
@@ -49,7 +49,7 @@ class SimulationDiverged(RuntimeError):
                                      f"act (P1, P2, V_cav[, spool] per cylinder) = {self.act}"))
 
 
-def check_command(u, n_joints: int = 3, joints: tuple[str, ...] = ("swing", "boom", "stick")) -> np.ndarray:
+def check_command(u, n_joints: int = 3, joints: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
     """A valve command as a (n,) float array, or a ValueError naming what is wrong."""
     try:
         arr = np.asarray(u, dtype=float)

@@ -31,7 +31,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from hydroarc_mj.arm.machine import load_machine
-from hydroarc_mj.arm.model import cylinder_joint, hydraulic_actuators, payload_geoms
+from hydroarc_mj.arm.model import ModelIds, payload_geoms
 from hydroarc_mj.arm.params import ArmParams
 
 TIMELINE = "time"
@@ -234,43 +234,21 @@ def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
 
 def machine_joints(model: mujoco.MjModel) -> tuple[str, ...]:
     """The joints a model's hydraulic actuators drive, in the actuators' order (the columns of a run's q on
-    it: :attr:`Machine.joints <hydroarc_mj.arm.machine.Machine.joints>`); a model without hydraulic
-    actuators: its hinge and slide joints in the model's order."""
-    joints = []
-    for a in hydraulic_actuators(model):
-        if model.actuator_trntype[a] == int(mujoco.mjtTrn.mjTRN_JOINT):
-            joints.append(int(model.actuator_trnid[a, 0]))
-            continue
-        try:
-            joints.append(cylinder_joint(model, int(model.actuator_trnid[a, 0])))
-        except ValueError:   # not a cylinder hydroarc drives (ModelIds would refuse the model)
-            continue
-    if not joints:
-        one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
-        joints = [j for j in range(model.njnt) if model.jnt_type[j] in one_dof]
-    return tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}" for j in joints)
-
-
-def _cylinder_pins(model: mujoco.MjModel, tendon: int) -> tuple[int, int] | None:
-    """The base and rod pin (site ids) of a spatial tendon between two sites, else None."""
-    adr, num = model.tendon_adr[tendon], model.tendon_num[tendon]
-    if num != 2 or any(model.wrap_type[adr + w] != int(mujoco.mjtWrap.mjWRAP_SITE) for w in range(2)):
-        return None
-    return int(model.wrap_objid[adr]), int(model.wrap_objid[adr + 1])
+    it: :attr:`Machine.joints <hydroarc_mj.arm.machine.Machine.joints>`)."""
+    return ModelIds(model, sensors=False).joint_names
 
 
 def cylinders(model: mujoco.MjModel) -> list[tuple[str, int, int, int]]:
     """The machine's cylinders: (name, tendon id, base pin site id, rod pin site id) of each hydraulic
-    actuator on a spatial tendon between two sites, in the actuators' order (the name: the tendon's)."""
+    actuator on a tendon (a spatial tendon between its two pins: :class:`ModelIds` checks), in the
+    actuators' order (the name: the tendon's)."""
     out = []
-    for a in hydraulic_actuators(model):
-        if model.actuator_trntype[a] != int(mujoco.mjtTrn.mjTRN_TENDON):
+    for tendon in ModelIds(model, sensors=False).tendons:
+        if tendon < 0:
             continue   # a motor: nothing to draw beyond its joint's links
-        tendon = int(model.actuator_trnid[a, 0])
-        pins = _cylinder_pins(model, tendon)
-        if pins is not None:
-            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TENDON, tendon) or f"tendon{tendon}"
-            out.append((name, tendon, *pins))
+        adr = model.tendon_adr[tendon]
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TENDON, int(tendon)) or f"tendon{tendon}"
+        out.append((name, int(tendon), int(model.wrap_objid[adr]), int(model.wrap_objid[adr + 1])))
     return out
 
 

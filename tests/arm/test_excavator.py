@@ -8,6 +8,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from pressure_equations import pressure_rates  # tests/ is on sys.path
 
 from hydroarc_mj.arm import callbacks
 from hydroarc_mj.arm.dynamics import ArmDynamics
@@ -79,22 +80,6 @@ def test_analytic_model_against_mujoco_at_random_states(machine, frictionless):
     assert dyn.dxdq_full(np.zeros(4))[0].tolist() == [m.actuator_gear[ids.actuators[0], 0], 0.0, 0.0, 0.0]
 
 
-def _rates(u, P1, P2, x, xd, p):
-    """dP1/dt, dP2/dt of eq. (5) written out anew, a motor's volumes fixed (swept 0)."""
-    u = np.clip(u, -p.u_max, p.u_max)
-    g = lambda dp: dp / (dp ** 2 + p.dP_laminar ** 2) ** 0.25
-    V1 = p.Vh1 + p.swept * p.A1 * x
-    V2 = p.Vh2 - p.swept * p.A2 * x
-    fwd = u >= 0
-    Q1 = p.kq1 * u * np.where(fwd, g(p.Ps - P1), g(P1 - p.Pr))
-    Q2 = p.kq2 * u * np.where(fwd, g(P2 - p.Pr), g(p.Ps - P2))
-    dP1 = p.beta_e / V1 * (-p.A1 * xd + Q1)
-    dP2 = p.beta_e / V2 * (p.A2 * xd - Q2)
-    dP1 = np.where((P1 <= p.P_vapour) & (dP1 < 0), 0.0, dP1)
-    dP2 = np.where((P2 <= p.P_vapour) & (dP2 < 0), 0.0, dP2)
-    return dP1, dP2
-
-
 def test_plant_pressures_follow_the_pressure_equations_step_by_step(params):
     """Euler: P_{k+1} - P_k = h rhs(u_k, P_k, x_k, xd_k) on 0.2 s of logged plant data, every actuator moving
     (measured max 4e-9 Pa against pressures of 10-28 MPa)."""
@@ -109,7 +94,7 @@ def test_plant_pressures_follow_the_pressure_equations_step_by_step(params):
         arm.step(u[k])
         log["P1n"][k], log["P2n"][k] = arm.P1, arm.P2
     assert np.ptp(log["xd"], axis=0).min() > 1e-3, "every actuator must move"
-    dP1, dP2 = _rates(u, log["P1"], log["P2"], log["x"], log["xd"], params)
+    dP1, dP2 = pressure_rates(u, log["P1"], log["P2"], log["x"], log["xd"], params)
     h = arm.timestep
     err = max(np.max(np.abs(np.maximum(log["P1"] + h * dP1, params.P_vapour) - log["P1n"])),
               np.max(np.abs(np.maximum(log["P2"] + h * dP2, params.P_vapour) - log["P2n"])))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from pressure_equations import pressure_rates as pressure_rates_written_out  # tests/ is on sys.path
 
 from hydroarc_mj.arm.hydraulics import chamber_flows, pressure_rates, signed_root
 
@@ -80,20 +81,6 @@ def test_cavitation_floor(params):
 
 
 # ----------------------------------------------------------------------------- eq. (5) on logged plant data
-def _eq5(u, P1, P2, x, xd, p):
-    """dP1/dt, dP2/dt of eq. (5) with eqs. (6)-(8), vectorised over (time, cylinder), written out anew."""
-    u = np.clip(u, -p.u_max, p.u_max)
-    g = lambda dp: dp / (dp ** 2 + p.dP_laminar ** 2) ** 0.25
-    V1 = p.Vh1 + p.A1 * x
-    V2 = p.Vh2 - p.A2 * x
-    fwd = u >= 0
-    Q1 = p.kq1 * u * np.where(fwd, g(p.Ps - P1), g(P1 - p.Pr))
-    Q2 = p.kq2 * u * np.where(fwd, g(P2 - p.Pr), g(p.Ps - P2))
-    dP1 = p.beta_e / V1 * (-p.A1 * xd + Q1)
-    dP2 = p.beta_e / V2 * (p.A2 * xd - Q2)
-    dP1 = np.where((P1 <= p.P_vapour) & (dP1 < 0), 0.0, dP1)
-    dP2 = np.where((P2 <= p.P_vapour) & (dP2 < 0), 0.0, dP2)
-    return dP1, dP2
 
 
 def test_plant_pressures_follow_eq5_step_by_step(make_arm, params):
@@ -111,7 +98,7 @@ def test_plant_pressures_follow_eq5_step_by_step(make_arm, params):
         arm.step(u[k])
         log["P1_next"][k], log["P2_next"][k] = arm.P1, arm.P2
     assert np.ptp(log["x"], axis=0).min() > 1e-3 and np.ptp(log["xd"], axis=0).min() > 1e-2
-    dP1, dP2 = _eq5(u, log["P1"], log["P2"], log["x"], log["xd"], params)
+    dP1, dP2 = pressure_rates_written_out(u, log["P1"], log["P2"], log["x"], log["xd"], params)
     h = arm.timestep
     # actrange clamps the integrated pressure at the vapour floor
     pred1 = np.maximum(log["P1"] + h * dP1, params.P_vapour)

@@ -74,8 +74,13 @@ def test_search_space_maps_to_options_and_holds_fixed_entries():
 def test_committed_tuned_gains_reproduce_their_recorded_objective(name):
     """The gains in controllers/tuned_gains.toml, evaluated again, give the objective and constraints the
     tuning recorded (to 1e-9): a change of the plant, a controller or the protocol shows here."""
-    record = tuned_records()[name]
-    ev = tuning.evaluate(name, dict(record["gains"]))
+    assert_reproduces(name, tuned_records()[name])
+
+
+def assert_reproduces(name: str, record: dict, machine: str = "arm") -> None:
+    """A committed tuning record, evaluated again on its machine's training cases: its objective and
+    constraints (to 1e-9), feasible, under the paper arm's trial budget, no worse than feasible paper gains."""
+    ev = tuning.evaluate(name, dict(record["gains"]), machine=machine)
     assert ev.objective == pytest.approx(record["objective"], rel=1e-9, abs=0)
     for key, value in record["constraints"].items():
         assert ev.constraints[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
@@ -93,13 +98,7 @@ def test_the_excavators_tuned_gains_reproduce_their_recorded_objective(name):
     gives its objective and constraints (to 1e-9), under the one budget, and beats or equals the paper gains."""
     record = tuned_records("excavator")[name]
     assert record["machine"] == "excavator" and "--machine excavator" in record["command"]
-    ev = tuning.evaluate(name, dict(record["gains"]), machine="excavator")
-    assert ev.objective == pytest.approx(record["objective"], rel=1e-9, abs=0)
-    for key, value in record["constraints"].items():
-        assert ev.constraints[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
-    assert ev.feasible
-    assert record["trials"] == tuned_records()[BUILTIN[0]]["trials"], "the paper arm's trial budget"
-    assert record["objective"] <= record["objective_paper"] or not record["paper_feasible"]
+    assert_reproduces(name, record, "excavator")
 
 
 def test_search_spaces_on_the_excavator_are_sized_and_scaled():
