@@ -586,6 +586,41 @@ def _compare(args) -> int:
     return EXIT_RUN_FAILED if failed else EXIT_OK
 
 
+# ------------------------------------------------------------------------------------------- train-residual
+def _add_train_residual(sub) -> None:
+    p = sub.add_parser("train-residual", help="learn a residual policy over the PID in the Gymnasium env (an "
+                                              "evolution strategy in numpy) and compare before and after",
+                       description="Train a small linear residual policy over the PID on the paper's cases "
+                                   "(hydroarc_mj.experiments.residual), then run the PID with and without it on "
+                                   "the paper's cases and scenarios/heldout/; writes DIR/residual.json, .md and "
+                                   "residual_curve.png.")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--generations", type=positive_int, default=30, help="generations (default 30)")
+    p.add_argument("--pairs", type=positive_int, default=4,
+                   help="antithetic pairs per generation (default 4: 9 episodes a generation with the policy)")
+    p.add_argument("--sigma", type=positive_float, default=0.05, help="perturbation scale (default 0.05)")
+    p.add_argument("--step", type=positive_float, default=0.003, help="step size (default 0.003)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the perturbations and the noise (default 0)")
+    _add_docs_option(p, "the before/after table", "residual-table")
+    p.set_defaults(func=_train_residual)
+
+
+def _train_residual(args) -> int:
+    from hydroarc_mj.experiments.residual import run_training
+
+    if _out_is_a_file("train-residual", args.out):
+        return EXIT_BAD_INPUT
+    try:
+        record = run_training(args.out, args.generations, args.pairs, args.sigma, args.step, args.seed, args.docs)
+    except ValueError as exc:
+        print(f"hydroarc train-residual: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print((args.out / "residual.md").read_text())
+    print(f"{record['episodes']} episodes in {record['train_wall_s']:.0f} s; wrote {args.out}/residual.json, "
+          f"residual.md, residual_curve.png")
+    return EXIT_OK
+
+
 # ------------------------------------------------------------------------------------------- check-machine
 def _add_check_machine(sub) -> None:
     p = sub.add_parser("check-machine", help="compile a machine and check its strokes, volumes, holding pressures "
@@ -627,6 +662,7 @@ def parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     _add_checks(sub)
     _add_check_machine(sub)
+    _add_train_residual(sub)
     _add_pictures(sub)
     return p
 

@@ -34,7 +34,7 @@ def imported_modules(path: Path, top: bool = True) -> set[str]:
 
 LIBRARY_FILES = sorted(LIBRARY.rglob("*.py"))
 CONTROLLER_FILES = sorted((ROOT / "controllers").glob("*.py"))
-LAYERS = ("arm", "control", "run", "reports", "replay", "experiments", "verify")   # bottom to top, then cli
+LAYERS = ("arm", "control", "run", "envs", "reports", "replay", "experiments", "verify")   # bottom to top, then cli
 
 
 @pytest.mark.parametrize("path", LIBRARY_FILES, ids=lambda p: str(p.relative_to(LIBRARY)))

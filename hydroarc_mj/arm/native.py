@@ -39,7 +39,6 @@ it (numba checks the defining file only): clear ``__pycache__/*.nbi`` after edit
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import glob
 import os
@@ -518,35 +517,48 @@ def global_pointer(name: str) -> int:
 
 _link_mujoco()
 
-_timer_lock = threading.Lock()
-_timer_users = 0
-_timer_saved = None
-
-
-@contextlib.contextmanager
-def timers_off():
-    """MuJoCo's per-stage timer callback ``mjcb_time`` unset for the duration (thread-safe, nestable).
+class TimersOff:
+    """MuJoCo's per-stage timer callback ``mjcb_time`` unset while inside (thread-safe, nestable; one
+    instance per process, :func:`timers_off`).
 
     The Python bindings install a clock as ``mjcb_time`` so that ``d.timer`` fills; ``mj_step`` then
     reads the clock around each of its stages, which costs about a quarter of this arm's step
     (measured by ``hydroarc bench``). The timers only measure: nothing in a step depends on them, and
     nothing in hydroarc reads them. The compiled loop runs inside this; the first user to enter
-    saves the callback, the last to leave puts it back.
+    saves the callback, the last to leave puts it back. Entering and leaving cost about a microsecond
+    (an environment does it every step).
     """
-    global _timer_users, _timer_saved
-    var = ctypes.c_void_p.in_dll(mujoco_library(), "mjcb_time")
-    with _timer_lock:
-        if _timer_users == 0:
-            _timer_saved = var.value
-            var.value = None
-        _timer_users += 1
-    try:
-        yield
-    finally:
-        with _timer_lock:
-            _timer_users -= 1
-            if _timer_users == 0:
-                var.value = _timer_saved
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._users = 0
+        self._saved = None
+        self._var = None
+
+    def __enter__(self):
+        with self._lock:
+            if self._var is None:
+                self._var = ctypes.c_void_p.in_dll(mujoco_library(), "mjcb_time")
+            if self._users == 0:
+                self._saved = self._var.value
+                self._var.value = None
+            self._users += 1
+        return self
+
+    def __exit__(self, *exc):
+        with self._lock:
+            self._users -= 1
+            if self._users == 0:
+                self._var.value = self._saved
+        return False
+
+
+TIMERS_OFF = TimersOff()
+
+
+def timers_off() -> TimersOff:
+    """The process's :class:`TimersOff`: ``with timers_off(): ...`` runs without MuJoCo's stage timers."""
+    return TIMERS_OFF
 
 
 def call(cb, m: mujoco.MjModel, d: mujoco.MjData, i: int) -> float:

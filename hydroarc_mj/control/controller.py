@@ -240,3 +240,35 @@ class OpenLoop(Controller):
 
     def update(self, t, meas):
         return np.asarray(self.command(t), dtype=float)
+
+
+class NoCommandState(NamedTuple):
+    u: np.ndarray   # (n,) the command it holds: zeros
+
+
+@njit(cache=True)
+def no_command(state, q, qd, P1, P2, ref):
+    """The law of :class:`NoCommand`: a fresh copy of the held zeros (the loop adds its own command)."""
+    return state.u.copy()
+
+
+class NoCommand(Controller):
+    """Commands 0 V on every valve, as compiled code: a run whose whole command is the one added to it
+    (an environment's action, :mod:`hydroarc_mj.envs`)."""
+
+    name = "none"
+    label = "no controller"
+
+    def __init__(self, nominal: NominalModel, dt: float):
+        super().__init__(nominal, dt)
+        self.state = NoCommandState(np.zeros(nominal.n_joints))
+
+    def reset(self, t, meas):
+        pass
+
+    def update(self, t, meas):
+        return no_command(self.state, meas.q, meas.qd, meas.P1, meas.P2, meas.reference)
+
+    def kernel(self) -> Kernel:
+        return Kernel(no_command, no_theta, (), self.state)
+

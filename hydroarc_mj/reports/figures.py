@@ -238,3 +238,26 @@ def write_figures(runs: dict, out_dir, reference: ReferenceMotion | None = None,
         if (true_payload(by_ctrl) or 0.0) > 0:
             written.append(payload_estimate(case, by_ctrl, out_dir / names["payload"]))
     return [p for p in written if p is not None]
+
+
+def learning_curve(history: list[dict], path, baseline: dict | None = None) -> Path:
+    """A residual policy's training (:func:`hydroarc_mj.experiments.residual.train`): per generation the
+    cost (minus the return) of the policy it started from and the mean of its candidates, one colour per
+    case; ``baseline`` (case -> return of the controller alone) as dashed lines."""
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    cases = list(dict.fromkeys(h["case"] for h in history))
+    for i, case in enumerate(cases):
+        rows = [h for h in history if h["case"] == case]
+        g = [h["generation"] for h in rows]
+        colour = f"C{i}"
+        ax.plot(g, [-h["policy_return"] for h in rows], "o-", color=colour, label=f"{case}: policy")
+        ax.plot(g, [-h["mean_return"] for h in rows], ".", color=colour, alpha=0.5, label=f"{case}: candidates' mean")
+        if baseline and case in baseline:
+            ax.axhline(-baseline[case], color=colour, ls="--", lw=0.8)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("episode cost (minus the return)")
+    ax.set_yscale("log")
+    ax.set_title("residual policy over the PID, per generation (dashed: the PID alone)", fontsize=9)
+    ax.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    return _save(fig, path)

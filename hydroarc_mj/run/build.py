@@ -91,16 +91,32 @@ def run_scenario(scenario: Scenario, compiled: bool | None = None) -> RunResult:
     reference motion, the sensor noise and the disturbance, through :func:`~hydroarc_mj.run.simulate.simulate`
     (``compiled`` as there: None runs the compiled loop where the controller offers one). The scenario
     was checked when it was built (the motion within the joint ranges, the controller's options)."""
-    spec = scenario.controller
-    if spec.name is None:
-        raise ScenarioError(("controller", "name"), f"required: the controller to run (registered: {registry.names()})")
-    machine = scenario.machine()
-    arm = HydraulicArm(payload=scenario.plant.payload, params=scenario.plant_params(), timestep=scenario.plant.timestep,
-                       machine=machine)
-    gain_set, options = controller_options(spec.name, spec.gain_set, spec.gains, machine.label())
-    ctrl = registry.make_controller(spec.name, nominal_model(scenario.nominal_params(), machine), scenario.control_dt,
-                                    **options)
+    arm = scenario_plant(scenario)
+    ctrl, gain_set, options = scenario_controller(scenario)
     return simulate(arm, ctrl, scenario.reference_motion(), duration=scenario.duration, control_dt=scenario.control_dt,
                     noise=scenario.noise_model(), seed=scenario.seed, case_name=scenario.name,
                     disturbance=scenario.disturbance_torque(), compiled=compiled, gain_set=gain_set,
                     gains=to_toml_data(options))
+
+
+def scenario_plant(scenario: Scenario) -> HydraulicArm:
+    """The true machine a scenario describes (payload, parameters, plant step)."""
+    plant = scenario.plant
+    return HydraulicArm(payload=plant.payload, params=scenario.plant_params(), timestep=plant.timestep,
+                        machine=scenario.machine())
+
+
+def scenario_controller(scenario: Scenario, name: str | None = None):
+    """(the controller, its gain set, its options): ``name`` (default: the scenario's controller) on the
+    scenario's nominal model at its rate, with the scenario's gain set, and its gains where it names
+    that controller."""
+    spec = scenario.controller
+    gains = spec.gains if name in (None, spec.name) else {}
+    name = spec.name if name is None else name
+    if name is None:
+        raise ScenarioError(("controller", "name"), f"required: the controller to run (registered: {registry.names()})")
+    machine = scenario.machine()
+    gain_set, options = controller_options(name, spec.gain_set, gains, machine.label())
+    ctrl = registry.make_controller(name, nominal_model(scenario.nominal_params(), machine), scenario.control_dt,
+                                    **options)
+    return ctrl, gain_set, options

@@ -42,6 +42,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 from numba import njit, types
+from numba.experimental import structref
 
 from hydroarc_mj.arm.native import call_model_data
 from hydroarc_mj.arm.plant import NativePlant, state_ok
@@ -105,12 +106,16 @@ def record(k, t, x, F, q_meas, u, ref, block, t_log, pmin, u_max):
     return cav
 
 
-def closed_loop(step, theta, plant, run, args, state, log):
-    """Run samples 0 .. run.n - 1 (module docstring); returns (status, last sample k, cavitating samples, u).
+def closed_loop(step, theta, plant, run, args, state, log, k0, k1, du):
+    """Run samples k0 .. k1 - 1 of 0 .. run.n - 1 (module docstring), the command of each the law's plus
+    du (n joints; zeros for the law's own run); returns (status, last sample k, cavitating samples, u).
 
-    status is OK, INVALID_COMMAND (the law returned a non-finite u or not one per joint: sample k is not
-    logged; u is what it returned) or DIVERGED (sample k is logged, the plant state after its steps is
-    in the MjData). The controller's state is advanced in place.
+    A run is one call for samples 0 .. n - 1, or several for consecutive segments (an environment's
+    actions: :class:`hydroarc_mj.run.episode.Episode`), which give the same numbers: each sample but the
+    last is followed by its plant steps. status is OK, INVALID_COMMAND (the law returned a non-finite u
+    or not one per joint, or u + du is not finite: sample k is not logged; u is what it returned) or
+    DIVERGED (sample k is logged, the plant state after its steps is in the MjData). The controller's
+    state is advanced in place.
     """
     # every field read once, outside the loop: each attribute access of a named tuple inside it
     # would count a reference per sample
@@ -135,8 +140,9 @@ def closed_loop(step, theta, plant, run, args, state, log):
     status = OK
     cav = 0
     u = np.zeros(nj)
-    k = 0
-    for k in range(n):
+    cmd = np.empty(nj)
+    k = k0
+    for k in range(k0, min(k1, n)):
         t = k * dt
         reference_eval(t, *ref_args, ref)
         for i in range(2 * nj):
@@ -160,7 +166,8 @@ def closed_loop(step, theta, plant, run, args, state, log):
             break
         for i in range(nj):
             F[i] = force[actuators[i]]
-        flag = record(k, t, x, F, q, u, ref, block, t_log, pmin, u_max)
+            cmd[i] = u[i] + du[i]
+        flag = record(k, t, x, F, q, cmd, ref, block, t_log, pmin, u_max)
         if flag < 0:
             status = INVALID_COMMAND
             break
@@ -210,7 +217,7 @@ def compiled_loop(kernel, plant: NativePlant, run: LoopRun, log: LoopLog):
 
     The law ``kernel.step`` is compiled (or loaded) for its arguments, and the loop takes it and
     ``kernel.theta`` as function pointers of those exact signatures. Returns the compiled loop; call
-    it as ``loop(kernel.step, kernel.theta, plant, run, kernel.args, kernel.state, log)``.
+    it as ``loop(kernel.step, kernel.theta, plant, run, kernel.args, kernel.state, log, k0, k1, du)``.
     """
     typeof = numba.typeof
     law_args = tuple(typeof(a) for a in kernel.args) + (typeof(kernel.state), _ROW, _ROW, _ROW, _ROW, _REF)
@@ -224,18 +231,77 @@ def compiled_loop(kernel, plant: NativePlant, run: LoopRun, log: LoopLog):
             step_t = types.FunctionType(ret(*law_args))
             theta_t = types.FunctionType(types.none(law_args[len(kernel.args)], _ROW))
             sig = (step_t, theta_t, typeof(plant), typeof(run), typeof(kernel.args), law_args[len(kernel.args)],
-                   typeof(log))
-            fn = _compiled[key] = njit(sig, cache=True, nogil=True)(_loop_function(kernel.step))
+                   typeof(log), types.int64, types.int64, _ROW)
+            fn = _compiled[key] = njit(sig, cache=True, nogil=True)(law_copy(kernel.step))
         return fn
 
 
-def _loop_function(step) -> pytypes.FunctionType:
-    """A copy of :func:`closed_loop` named after the law: numba keeps one cache index per function
-    name, and one index written by several processes at once can lose entries."""
+def law_copy(step, func=None) -> pytypes.FunctionType:
+    """A copy of ``func`` (default :func:`closed_loop`) named after the law: numba keeps one cache index
+    per function name, and one index written by several processes at once can lose entries."""
+    func = closed_loop if func is None else func
     law = getattr(step, "py_func", step)
     tag = "".join(ch if ch.isalnum() else "_" for ch in f"{law.__module__}_{law.__qualname__}")
-    f = pytypes.FunctionType(closed_loop.__code__, closed_loop.__globals__, f"closed_loop__{tag}")
+    f = pytypes.FunctionType(func.__code__, func.__globals__, f"{func.__name__}__{tag}")
     f.__qualname__ = f.__name__
-    f.__module__ = closed_loop.__module__
-    f.__doc__ = closed_loop.__doc__
+    f.__module__ = func.__module__
+    f.__doc__ = func.__doc__
     return f
+
+
+# ---------------------------------------------------------------------------------------------- a bound loop
+# Calling the compiled loop from Python unboxes its arguments each call, and the law's two function
+# pointers cost most of it (about 0.2 ms a call, numba looking up their addresses): nothing for a whole run,
+# as much as ten samples for an environment's step. A BoundLoop holds the loop, the law and everything they
+# take, unboxed once; advancing it by a segment is then a call of a few microseconds.
+
+@structref.register
+class BoundLoopType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class BoundLoop(structref.StructRefProxy):
+    """One run's compiled loop with its law, plant, constants, arguments, state and logs (:func:`bind`)."""
+
+
+BOUND_FIELDS = ("loop", "step", "theta", "plant", "run", "args", "state", "log")
+structref.define_proxy(BoundLoop, BoundLoopType, list(BOUND_FIELDS))
+
+
+def make_bound(loop, step, theta, plant, run, args, state, log):
+    return BoundLoop(loop, step, theta, plant, run, args, state, log)
+
+
+def advance_bound(bound, k0, k1, du):
+    """:func:`closed_loop` of a bound run over samples k0 .. k1 - 1 (its return value)."""
+    return bound.loop(bound.step, bound.theta, bound.plant, bound.run, bound.args, bound.state, bound.log, k0, k1, du)
+
+
+class Bound(NamedTuple):
+    """A run bound to its compiled loop: ``advance(bound, k0, k1, du)`` is :func:`closed_loop` over samples
+    k0 .. k1 - 1 (GIL-free); ``law`` the law it runs (what :func:`law_copy` names a function after)."""
+
+    bound: BoundLoop
+    advance: object
+    law: object
+
+
+def bind(kernel, plant: NativePlant, run: LoopRun, log: LoopLog) -> Bound:
+    """This kernel's run on ``plant`` bound once to its compiled loop (:func:`compiled_loop`), the
+    constructor and the advancing functions compiled per law signature and cached like the loop."""
+    fn = compiled_loop(kernel, plant, run, log)
+    (sig,) = fn.signatures
+    loop_t = types.FunctionType(fn.overloads[sig].signature.return_type(*sig))
+    fields = (loop_t,) + tuple(sig[:7])
+    bound_t = BoundLoopType(list(zip(BOUND_FIELDS, fields)))
+    key = ("bound", fields)
+    with _lock:
+        funcs = _compiled.get(key)
+        if funcs is None:
+            make = njit(bound_t(*fields), cache=True)(law_copy(kernel.step, make_bound))
+            advance = njit(fn.overloads[sig].signature.return_type(bound_t, types.int64, types.int64, _ROW),
+                           cache=True, nogil=True)(law_copy(kernel.step, advance_bound))
+            funcs = _compiled[key] = (make.overloads[fields].entry_point, advance)
+    make, advance = funcs
+    return Bound(make(fn, kernel.step, kernel.theta, plant, run, kernel.args, kernel.state, log), advance, kernel.step)

@@ -20,6 +20,8 @@ What is timed:
   loop (``compiled=False``: the fallback, and the loop before the compiled one);
 * each controller's law alone: its compiled step function called on the measurements of its own run,
   in a compiled loop (what the law costs per sample inside the closed loop);
+* the Gymnasium environments (:mod:`hydroarc_mj.verify.env_bench`): a single env's overhead over the
+  compiled closed loop, the vector env on one thread and on two;
 * batches: independent full runs (every controller on two cases) through
   :func:`~hydroarc_mj.experiments.executor.run_scenarios` on one thread and on two;
 * the peers, closed loop, same controller at 1 kHz, same plant step where they have one: the scipy ODE
@@ -47,6 +49,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 from typing import NamedTuple
 
 import mujoco
@@ -55,6 +58,8 @@ from numba import njit
 
 from hydroarc_mj.control import registry
 from hydroarc_mj.control.controller import Controller, Kernel, no_theta
+from hydroarc_mj.reports.docs_tables import check_block
+from hydroarc_mj.verify import env_bench
 
 COORDINATED = ("observer", "overparam")
 CASE = "no_load"
@@ -396,7 +401,13 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=None, help="repeats per median (default 7, --quick 3)")
     ap.add_argument("--quick", action="store_true", help="fewer repeats, 1.5 s peer runs")
     ap.add_argument("--no-empty-cache", action="store_true", help="skip the compiles into an empty numba cache")
+    ap.add_argument("--envs", action="store_true", help="only the Gymnasium environments' section")
+    ap.add_argument("--docs", type=Path, nargs="?", const=Path("."), default=None, metavar="ROOT",
+                    help="also write the environments' section into README.md and docs/*.md under ROOT (default: "
+                         "here), between their env-bench markers")
     args = ap.parse_args(argv)
+    if args.docs is not None:
+        check_block(args.docs, env_bench.DOCS_BLOCK)
     import numba
 
     controllers = registry.names()
@@ -404,6 +415,12 @@ def main(argv=None) -> int:
     peer_duration = 1.5 if args.quick else None
     print(f"hydroarc bench: MuJoCo {mujoco.__version__}, numba {numba.__version__}, {os.cpu_count()} cores, "
           f"medians of {repeats} repeats; {load_average()}")
+    if args.envs:
+        env_lines, env_targets = env_bench.report(repeats)
+        print("\n" + "\n".join(env_lines) + "\n\ntargets\n" + "\n".join(env_targets) + f"\n\n{load_average()}")
+        if args.docs is not None:
+            env_bench.write_docs(args.docs, env_lines, env_targets, repeats)
+        return 0
 
     s = step_rates(repeats)
     us = lambda x: f"{x * 1e6:6.2f} us"
@@ -450,6 +467,11 @@ def main(argv=None) -> int:
     print(f"  throughput x{speedup:.2f} (median of the interleaved pairs; best pair x{b['best']:.2f}); the threads' "
           f"CPU time is x{b['cpu_two'] / b['cpu_one']:.2f} the one thread's: on two free cores that is x"
           f"{2 * b['cpu_one'] / b['cpu_two']:.2f}")
+
+    env_lines, env_targets = env_bench.report(repeats)
+    print("\n" + "\n".join(env_lines))
+    if args.docs is not None:
+        env_bench.write_docs(args.docs, env_lines, env_targets, repeats)
 
     print(f"\npeers, closed loop, case {CASE}, the same controller at 1 kHz")
     peers = {}
@@ -529,6 +551,7 @@ def main(argv=None) -> int:
             se = cl["rtf"][c]["compiled"] / exu[c]["rtf"]
             line += f", {se:.0f}x EXUDYN (>= {TARGETS['vs_exudyn']:g}: {verdict(se >= TARGETS['vs_exudyn'])})"
         print(line)
+    print("\n".join(env_targets))
     if study:
         print(f"  first study's compilation {study['warm_up_s']:.1f} s (<= {TARGETS['study_compile_s']:g} s: "
               f"{verdict(study['warm_up_s'] <= TARGETS['study_compile_s'])})")
