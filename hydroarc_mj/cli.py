@@ -549,16 +549,22 @@ def _add_compare(sub) -> None:
     p = sub.add_parser("compare", help="every controller, tuned and paper gains, on the training and held-out "
                                        "scenarios",
                        description="Run every built-in controller (or --controller ...) with its tuned and paper "
-                                   "gains on the paper's three cases and on scenarios/heldout/*.toml, on Dask; "
-                                   "writes DIR/compare.md, .csv, .json (hydroarc_mj.experiments.compare).")
+                                   "gains on the paper's three cases and on scenarios/heldout/*.toml (another "
+                                   "machine: its cases scenarios/<machine>/*.toml and scenarios/<machine>/heldout/), "
+                                   "on Dask; writes DIR/compare.md, .csv, .json (hydroarc_mj.experiments.compare).")
     p.add_argument("--out", type=Path, required=True, help="output folder")
+    from hydroarc_mj.run.cases import case_machines
+
+    p.add_argument("--machine", default="arm", choices=case_machines(),
+                   help="a shipped machine (default: arm, the paper's); its cases and held-out scenarios")
     p.add_argument("--controller", nargs="+", action="extend", choices=registry.names(),
                    help="controllers (default: the built-in ones)")
     p.add_argument("--gains", nargs="+", action="extend", choices=list(GAIN_SETS), help="gain sets (default: both)")
     p.add_argument("--scenario", nargs="+", action="extend", help="scenario names (default: all)")
     p.add_argument("--duration", type=positive_float, default=None, help="simulated time per run [s]")
     _add_cluster_options(p)
-    _add_docs_option(p, "the comparison's matrix", "compare-table", "; the whole comparison only")
+    _add_docs_option(p, "the comparison's matrix", "compare-table (another machine: <machine>-compare-table)",
+                     "; the whole comparison only")
     p.set_defaults(func=_compare)
 
 
@@ -571,7 +577,7 @@ def _compare(args) -> int:
     try:
         with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
             report = run_compare(args.out, args.controller, args.gains, executor, args.scenario, args.duration,
-                                 docs=args.docs)
+                                 docs=args.docs, machine=args.machine)
     except ValueError as exc:
         print(f"hydroarc compare: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -21,11 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hydroarc_mj.arm.assets import SCENARIO_DIR
+from hydroarc_mj.arm.params import JOINT_NAMES
 from hydroarc_mj.control import registry
 from hydroarc_mj.experiments.tuning import map_runs
 from hydroarc_mj.reports.docs_tables import check_block, compare_table, write_block
 from hydroarc_mj.reports.summary import strict_json
-from hydroarc_mj.run.cases import CASES, PAPER_CASES
+from hydroarc_mj.run.cases import PAPER_MACHINE, case_dir, get_case, machine_cases
 from hydroarc_mj.run.result import PAYLOAD_KEY, SATURATION_KEY, TV_KEY, geometric_mean, settled_errors
 from hydroarc_mj.run.scenario import Scenario, load_scenario
 
@@ -34,16 +35,29 @@ COMPARE_GAIN_SETS = ("tuned", "paper")
 BASELINE = "backstepping"   # the non-adaptive known-model baseline every ARC is measured against
 
 
-def heldout_scenarios() -> dict[str, Scenario]:
-    """The held-out scenarios (``scenarios/heldout/*.toml``), by name, sorted."""
-    return {s.name: s for s in (load_scenario(p) for p in sorted(HELDOUT_DIR.glob("*.toml")))}
+def heldout_dir(machine: str = PAPER_MACHINE) -> Path:
+    """Where a shipped machine's held-out scenarios are: ``scenarios/heldout/`` for the paper arm, else
+    ``scenarios/<machine>/heldout/``."""
+    return HELDOUT_DIR if machine == PAPER_MACHINE else case_dir(machine) / "heldout"
 
 
-def comparison_scenarios() -> dict[str, tuple[str, Scenario]]:
-    """name -> ("training" | "held out", scenario): the paper's cases, then the held-out ones."""
-    out = {name: ("training", CASES[name]) for name in PAPER_CASES}
-    out.update({name: ("held out", s) for name, s in heldout_scenarios().items()})
+def heldout_scenarios(machine: str = PAPER_MACHINE) -> dict[str, Scenario]:
+    """A shipped machine's held-out scenarios (:func:`heldout_dir`), by name, sorted."""
+    return {s.name: s for s in (load_scenario(p) for p in sorted(heldout_dir(machine).glob("*.toml")))}
+
+
+def comparison_scenarios(machine: str = PAPER_MACHINE) -> dict[str, tuple[str, Scenario]]:
+    """name -> ("training" | "held out", scenario): the machine's cases (what its tuning saw), then its
+    held-out scenarios."""
+    out = {name: ("training", get_case(name, machine)) for name in machine_cases(machine)}
+    out.update({name: ("held out", s) for name, s in heldout_scenarios(machine).items()})
     return out
+
+
+def docs_block(machine: str = PAPER_MACHINE) -> str:
+    """The documentation block of a machine's comparison matrix: ``compare-table`` for the paper arm, else
+    ``<machine>-compare-table``."""
+    return "compare-table" if machine == PAPER_MACHINE else f"{machine}-compare-table"
 
 
 @dataclass
@@ -55,20 +69,21 @@ class CompareReport:
 
 
 def run_compare(out, controllers=None, gain_sets=None, executor=None, scenarios=None,
-                duration: float | None = None, docs=None) -> CompareReport:
+                duration: float | None = None, docs=None, machine: str = PAPER_MACHINE) -> CompareReport:
     """Run the comparison into ``out`` (see the module docstring) on ``executor`` (an
-    :class:`~hydroarc_mj.experiments.executor.Executor`; None: here, one after another). ``docs``: a
-    checkout's root folder, whose README.md and docs/*.md get the matrix (block ``compare-table``); the
-    whole comparison only (every built-in controller, both gain sets, every scenario, the whole motions)."""
+    :class:`~hydroarc_mj.experiments.executor.Executor`; None: here, one after another), on a shipped
+    ``machine`` (its cases and held-out scenarios, its tuned gains). ``docs``: a checkout's root folder,
+    whose README.md and docs/*.md get the matrix (block :func:`docs_block`); the whole comparison only
+    (every built-in controller, both gain sets, every scenario, the whole motions)."""
     if docs is not None:
         if controllers or gain_sets or scenarios or duration is not None:
             raise ValueError("the documentation's comparison table is written by the whole comparison only")
-        check_block(docs, "compare-table")
+        check_block(docs, docs_block(machine))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ctrls = list(dict.fromkeys(controllers or registry.builtin_names()))
     sets = list(dict.fromkeys(gain_sets or COMPARE_GAIN_SETS))
-    chosen = comparison_scenarios()
+    chosen = comparison_scenarios(machine)
     if scenarios:
         unknown = sorted(set(scenarios) - set(chosen))
         if unknown:
@@ -78,7 +93,7 @@ def run_compare(out, controllers=None, gain_sets=None, executor=None, scenarios=
     for name, (split, sc) in chosen.items():
         for ctrl in ctrls:
             for gs in sets:
-                resolved = registry.resolve_gain_set(ctrl, None if gs == "tuned" else gs)[0]
+                resolved = registry.resolve_gain_set(ctrl, None if gs == "tuned" else gs, machine)[0]
                 changes = {"controller.name": ctrl, "controller.gain_set": resolved}
                 if duration is not None:
                     changes["duration"] = duration
@@ -91,12 +106,17 @@ def run_compare(out, controllers=None, gain_sets=None, executor=None, scenarios=
     files = [write_json(rows, wall, out / "compare.json"), write_csv(rows, out / "compare.csv"),
              write_markdown(rows, wall, out / "compare.md")]
     if docs is not None:
-        files += write_block(docs, "compare-table", compare_table(rows, BASELINE))
+        files += write_block(docs, docs_block(machine), compare_table(rows, BASELINE))
     return CompareReport(out, rows, wall, files)
 
 
 def _errors(row) -> list:
     return settled_errors(row["metrics"])
+
+
+def _joints(rows) -> tuple:
+    """The joints of the runs (the first run's that names them; the paper arm's otherwise)."""
+    return next((tuple(r["metrics"]["joints"]) for r in rows if r["metrics"].get("joints")), JOINT_NAMES)
 
 
 def _status(m: dict) -> str:
@@ -119,7 +139,8 @@ def write_json(rows, wall, path: Path) -> Path:
 def write_csv(rows, path: Path) -> Path:
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["scenario", "split", "controller", "gain_set", "max_e_after_0.5s_swing_rad", "boom", "stick",
+        joints = _joints(rows)
+        w.writerow(["scenario", "split", "controller", "gain_set", f"max_e_after_0.5s_{joints[0]}_rad", *joints[1:],
                     "geomean_rad", "tv_max_V_per_s", "saturation_max", "payload_true_kg", "payload_estimate_kg",
                     "payload_excitation_Nm_per_kg", "status"])
         for r in rows:
@@ -136,7 +157,8 @@ def write_markdown(rows, wall, path: Path) -> Path:
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
     sets = list(dict.fromkeys(r["gain_set"] for r in rows))
     split = {r["scenario"]: r["split"] for r in rows}
-    md = ["# hydroarc comparison: tuned and paper gains, training and held-out scenarios", "",
+    machine = next((r["metrics"].get("machine") for r in rows if r["metrics"].get("machine")), PAPER_MACHINE)
+    md = [f"# hydroarc comparison on {machine}: tuned and paper gains, training and held-out scenarios", "",
           f"{len(rows)} runs, {wall:.1f} s. Error: max|e| after 0.5 s [mrad]; geo: its geometric mean over the "
           f"joints; x {BASELINE}: geo over the tuned {BASELINE} baseline's (below 1: better than the baseline). "
           "TV: the largest valve total variation per second over the joints [V/s]. m_L: the final payload "
@@ -156,8 +178,8 @@ def write_markdown(rows, wall, path: Path) -> Path:
     for s in scen:
         payload = next(r["payload"] for r in rows if r["scenario"] == s)
         md += [f"## {s} ({split[s]}; payload {payload:g} kg)", "",
-               "| controller | gains | max\\|e\\| swing, boom, stick | geo | x " + BASELINE + " | TV | m_L [kg] "
-               "| excitation | status |", "|---|---|---|---|---|---|---|---|---|"]
+               f"| controller | gains | max\\|e\\| {', '.join(_joints(rows))} | geo | x {BASELINE} | TV "
+               "| m_L [kg] | excitation | status |", "|---|---|---|---|---|---|---|---|---|"]
         base = by.get((s, BASELINE, "tuned"))
         base_geo = geometric_mean(_errors(base)) if base is not None else math.nan
         for c in ctrls:

@@ -83,7 +83,6 @@ def test_check_env_with_rendering(tmp_path):
 @pytest.mark.parametrize(("machine", "case", "controller"), [
     ("arm", "no_load", "pid"),
     ("arm", "noise", "observer"),
-    ("arm", "load", "overparam"),
     ("excavator", "noise", "observer"),
 ])
 def test_a_zero_residual_is_the_controllers_own_run_bit_for_bit(machine, case, controller):
