@@ -163,11 +163,12 @@ def _out_is_a_file(command: str, out: Path) -> bool:
 
 
 def _add_run(sub) -> None:
-    p = sub.add_parser("run", help="one closed-loop run of a scenario file, saved as <name>.npz/.json",
+    p = sub.add_parser("run", help="one closed-loop run of a scenario file, saved as <name>.npz/.json/.parquet",
                        description="One closed-loop run described by a scenario file (TOML: [plant], [motion], "
                                    "[sensors], [disturbance], [controller]; every key optional, the defaults are "
                                    "the paper's case 1; see docs/experiments.md). Writes <name>.npz "
-                                   "(arrays) and <name>.json (metrics), with --record the Rerun recording "
+                                   "(arrays), <name>.json (metrics) and <name>.parquet (the log: t, and per "
+                                   "joint the command and what the sensors read), with --record the Rerun recording "
                                    "<name>.rrd; <name> is the scenario's name, with -<controller> appended when "
                                    "--controller names it. The same run from Python: "
                                    "hydroarc_mj.run.build.run_scenario(load_scenario(FILE)).")
@@ -206,6 +207,7 @@ def scenario_path(text: str, machine: str | None = None) -> Path:
 
 def _run(args) -> int:
     from hydroarc_mj.run.build import run_scenario
+    from hydroarc_mj.run.machine_log import write_log
     from hydroarc_mj.run.scenario import ScenarioError, load_scenario
 
     machine = args.machine
@@ -238,6 +240,7 @@ def _run(args) -> int:
     stem = scenario.name if args.controller is None else f"{scenario.name}-{scenario.controller.name}"
     result = run_scenario(scenario)
     written = list(result.save(args.out, stem))
+    written.append(write_log(result, args.out / f"{stem}.parquet"))
     if args.record:
         from hydroarc_mj.replay.recording import record_run
 
@@ -627,6 +630,47 @@ def _train_residual(args) -> int:
     return EXIT_OK
 
 
+# ------------------------------------------------------------------------------------------- identify
+def _add_identify(sub) -> None:
+    p = sub.add_parser("identify", help="fit a machine's parameters to a log (output error over short windows)",
+                       description="Fit the named parameters of a machine to a log (Parquet or CSV: t, u_<joint>, "
+                                   "q_<joint>, optionally qd_, P1_, P2_; docs/experiments.md), with standard errors, "
+                                   "warnings for what the log does not excite and a validation on its held-out "
+                                   "end (hydroarc_mj.experiments.identify). Writes DIR/identified.toml, report.md, "
+                                   "identify.json, validation.png. Exit 2 on a bad log or argument, nothing "
+                                   "written.")
+    p.add_argument("log", type=Path, help="the log (.parquet or .csv)")
+    p.add_argument("--machine", default="arm", metavar="NAME|MJCF",
+                   help="the machine (a shipped one's name or an MJCF path; default: arm)")
+    p.add_argument("--fit", nargs="+", required=True, metavar="FIELD",
+                   help="the parameters to fit: beta_e, flow_gain_scale, coulomb_friction, viscous_friction, "
+                        "leakage_internal, valve_deadband, valve_bandwidth_hz, payload (a wrong name: exit 2 "
+                        "with the list)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--window", type=positive_float, default=1.0, help="window length [s] (default 1)")
+    p.add_argument("--holdout", type=positive_float, default=0.25,
+                   help="the log's last fraction kept for validation (default 0.25)")
+    p.add_argument("--workers", type=positive_int, default=None, help="threads for the windows (default: the cores)")
+    p.set_defaults(func=_identify)
+
+
+def _identify(args) -> int:
+    from hydroarc_mj.experiments.executor import Executor
+    from hydroarc_mj.experiments.identify import run_identify
+
+    try:
+        with Executor("threads", workers=args.workers) as executor:
+            fit = run_identify(args.log, args.machine, args.fit, args.out, args.window, args.holdout, executor)
+    except ValueError as exc:
+        print(f"hydroarc identify: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print((args.out / "report.md").read_text())
+    for w in fit.warnings:
+        print(f"hydroarc identify: warning: {w}", file=sys.stderr)
+    print(f"wrote {args.out}/identified.toml, report.md, identify.json, validation.png", file=sys.stderr)
+    return EXIT_OK
+
+
 # ------------------------------------------------------------------------------------------- check-machine
 def _add_check_machine(sub) -> None:
     p = sub.add_parser("check-machine", help="compile a machine and check its strokes, volumes, holding pressures "
@@ -669,6 +713,7 @@ def parser() -> argparse.ArgumentParser:
     _add_checks(sub)
     _add_check_machine(sub)
     _add_train_residual(sub)
+    _add_identify(sub)
     _add_pictures(sub)
     return p
 

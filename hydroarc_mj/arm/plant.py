@@ -152,9 +152,10 @@ class HydraulicArm:
         return float(self.model.opt.timestep)
 
     # ------------------------------------------------------------------ simulation
-    def reset(self, q=None, P1=None, P2=None) -> None:
+    def reset(self, q=None, P1=None, P2=None, qd=None) -> None:
         """At rest at q (default: the machine's ``home``), with chamber pressures that hold the arm still
-        there (unless given).
+        there (unless given); ``qd``: joint velocities to start with instead of rest (e.g. a state logged
+        mid-motion).
 
         Everything else starts at zero (``mj_resetData``): the spool at rest at the command 0, the
         valve delay line holding 0 V, the cavitation volume 0.
@@ -178,6 +179,12 @@ class HydraulicArm:
         P2 = hP2 if P2 is None else np.broadcast_to(np.asarray(P2, dtype=float), (n,))
         d.act[self.ids.actadr + CylinderAct.P1] = P1
         d.act[self.ids.actadr + CylinderAct.P2] = P2
+        if qd is not None:
+            qd = np.asarray(qd, dtype=float)
+            if qd.shape != (n,) or not np.all(np.isfinite(qd)):
+                raise ValueError(f"reset velocities qd must be {n} finite values (rad/s: "
+                                 f"{', '.join(self.joint_names)}); got {qd!r}")
+            d.qvel[self.ids.dof] = qd
         mujoco.mj_forward(m, d)
 
     def step(self, u, n: int = 1) -> None:

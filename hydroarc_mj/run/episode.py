@@ -208,6 +208,7 @@ def run_result(plant, controller: Controller, log: LoopLog, m: int, failure: Fai
                      q_des=rows["q_des"], qd=rows["qd"], qd_des=rows["qd_des"], u=rows["u"],
                      P1=rows["P1"], P2=rows["P2"], F=rows["F"], q_meas=rows["q_meas"], theta_hat=log.theta[:m],
                      theta_names=tuple(controller.theta_names), theta_bounds=_theta_bounds(controller),
+                     qd_meas=rows["qd_meas"], P1_meas=rows["P1_meas"], P2_meas=rows["P2_meas"],
                      payload=plant.payload, wall_time=wall, diverged=None if failure is None else failure.message,
                      failure=failure, cavitation_samples=cav,
                      V_cav=rows["V_cav"], spool=rows["spool"], u_max=plant.params.u_max,

@@ -49,9 +49,12 @@ from hydroarc_mj.arm.plant import NativePlant, state_ok
 from hydroarc_mj.run.motion import reference_eval
 
 # rows of the per-sample log block (n, len(LOG_ROWS), joints)
-LOG_ROWS = ("q", "qd", "P1", "P2", "q_des", "qd_des", "u", "q_meas", "F", "V_cav", "spool")
+# (q, qd, P1, P2: the true state; q_meas, qd_meas, P1_meas, P2_meas: what the sensors read)
+LOG_ROWS = ("q", "qd", "P1", "P2", "q_des", "qd_des", "u", "q_meas", "F", "V_cav", "spool", "qd_meas", "P1_meas",
+            "P2_meas")
 U_ROW = LOG_ROWS.index("u")
 V_CAV_ROW, SPOOL_ROW = LOG_ROWS.index("V_cav"), LOG_ROWS.index("spool")
+QD_MEAS_ROW, P1_MEAS_ROW, P2_MEAS_ROW = (LOG_ROWS.index(r) for r in ("qd_meas", "P1_meas", "P2_meas"))
 
 # what closed_loop returns as its status
 OK, INVALID_COMMAND, DIVERGED = 0, 1, 2
@@ -79,11 +82,12 @@ class LoopLog(NamedTuple):
 
 
 @njit(cache=True)
-def record(k, t, x, F, q_meas, u, ref, block, t_log, pmin, u_max):
+def record(k, t, x, F, q_meas, qd_meas, P1_meas, P2_meas, u, ref, block, t_log, pmin, u_max):
     """Log sample k into block (rows LOG_ROWS, u saturated at +-u_max) and t_log.
 
-    x is the true [q, qd, P1, P2] (4n,), n = block.shape[2] joints. Returns -1 (nothing logged) if u is not
-    finite, else 1 if a chamber is at or below pmin (cavitation) and 0 if not.
+    x is the true [q, qd, P1, P2] (4n,), n = block.shape[2] joints, the *_meas what the sensors read.
+    Returns -1 (nothing logged) if u is not finite, else 1 if a chamber is at or below pmin (cavitation) and
+    0 if not.
     """
     nj = block.shape[2]
     for i in range(nj):
@@ -101,6 +105,9 @@ def record(k, t, x, F, q_meas, u, ref, block, t_log, pmin, u_max):
         block[k, 6, i] = min(max(u[i], -u_max), u_max)
         block[k, 7, i] = q_meas[i]
         block[k, 8, i] = F[i]
+        block[k, 11, i] = qd_meas[i]
+        block[k, 12, i] = P1_meas[i]
+        block[k, 13, i] = P2_meas[i]
         if x[2 * nj + i] <= pmin or x[3 * nj + i] <= pmin:
             cav = 1
     return cav
@@ -167,7 +174,7 @@ def closed_loop(step, theta, plant, run, args, state, log, k0, k1, du):
         for i in range(nj):
             F[i] = force[actuators[i]]
             cmd[i] = u[i] + du[i]
-        flag = record(k, t, x, F, q, cmd, ref, block, t_log, pmin, u_max)
+        flag = record(k, t, x, F, q, qd, P1, P2, cmd, ref, block, t_log, pmin, u_max)
         if flag < 0:
             status = INVALID_COMMAND
             break

@@ -137,6 +137,10 @@ class RunResult:
     payload_excitation: float | None = None
     joints: tuple = JOINT_NAMES   # the machine's joint names (the columns of the arrays)
     machine: str = "arm"          # the machine it ran on: a shipped machine's name, or its MJCF's path (load_machine)
+    #: what the sensors read besides q_meas: joint velocities and chamber pressures, noise included (N, n)
+    qd_meas: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    P1_meas: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    P2_meas: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
 
     @classmethod
     def failed(cls, case: str, controller: str, failure: Failure | BaseException, joints: tuple = JOINT_NAMES,
@@ -147,7 +151,8 @@ class RunResult:
             failure = Failure.from_exception(failure)
         e3 = np.zeros((0, len(joints)))
         return cls(case=case, controller=controller, t=np.zeros(0), q=e3, q_des=e3, qd=e3, qd_des=e3, u=e3, P1=e3,
-                   P2=e3, F=e3, q_meas=e3, theta_hat=np.zeros((0, 0)), theta_names=(), payload=float("nan"),
+                   P2=e3, F=e3, q_meas=e3, qd_meas=e3, P1_meas=e3, P2_meas=e3, theta_hat=np.zeros((0, 0)),
+                   theta_names=(), payload=float("nan"),
                    diverged=f"run failed: {failure.text}", failure=failure, joints=tuple(joints), machine=machine)
 
     @property
@@ -196,7 +201,8 @@ class RunResult:
 
     def arrays(self) -> dict:
         return dict(t=self.t, q=self.q, q_des=self.q_des, qd=self.qd, qd_des=self.qd_des, u=self.u,
-                    P1=self.P1, P2=self.P2, F=self.F, q_meas=self.q_meas, theta_hat=self.theta_hat,
+                    P1=self.P1, P2=self.P2, F=self.F, q_meas=self.q_meas, qd_meas=self.qd_meas, P1_meas=self.P1_meas,
+                    P2_meas=self.P2_meas, theta_hat=self.theta_hat,
                     theta_names=np.array(self.theta_names, dtype=str), theta_bounds=self.theta_bounds,
                     V_cav=self.V_cav, spool=self.spool)
 

@@ -113,8 +113,8 @@ def simulate(plant: Plant, controller: Controller, motion, duration: float | Non
         if k:
             x, ref, meas = measure(plant, s.run.ref_args, t, s.draw())
         u = np.asarray(controller.update(t, meas), dtype=float)
-        flag = -1 if u.shape != (nj,) else record(k, t, x, plant.cylinder_force, meas.q, u, ref, block, t_log,
-                                                pmin, u_max)
+        flag = -1 if u.shape != (nj,) else record(k, t, x, plant.cylinder_force, meas.q, meas.qd, meas.P1, meas.P2,
+                                                u, ref, block, t_log, pmin, u_max)
         if flag >= 0:
             block[k, V_CAV_ROW] = plant.cavitation_volume
             spool = plant.spool

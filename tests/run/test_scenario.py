@@ -193,7 +193,8 @@ def test_scenario_file_reproduces_the_run_bit_for_bit(tmp_path, capsys):
     path = write(tmp_path, SCENARIO, "boom-heavy.toml")
     assert cli.main(["run", str(path), "--out", str(tmp_path / "out")]) == 0
     printed = json.loads(capsys.readouterr().out)
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["boom-heavy.json", "boom-heavy.npz"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["boom-heavy.json", "boom-heavy.npz",
+                                                                    "boom-heavy.parquet"]
     saved = np.load(tmp_path / "out" / "boom-heavy.npz")
     hand = _by_hand()
     # run_case with the same settings: the same path
