@@ -288,8 +288,10 @@ def identify(log: MachineLog, machine, fit, window: float = 1.0, holdout: float 
     prob = Problem(log, machine, fit, window, holdout, executor)
     x0 = np.array([p.to_x(p.start) for p in prob.plist])
     lower = np.array([-np.inf if p.log else 0.0 for p in prob.plist])
-    sol = least_squares(prob.residuals, x0, bounds=(lower, np.inf), x_scale="jac", diff_step=1e-3, xtol=1e-8,
-                        ftol=1e-10, max_nfev=200)
+    # stop when a step changes the cost by less than 1e-8 of itself or the numbers by less than 1e-6 of
+    # themselves: far below what the intervals resolve
+    sol = least_squares(prob.residuals, x0, bounds=(lower, np.inf), x_scale="jac", diff_step=1e-3, xtol=1e-6,
+                        ftol=1e-8, max_nfev=200)
     values = [p.from_x(v) for p, v in zip(prob.plist, sol.x)]
     k = len(sol.x)
     J, r = sol.jac, sol.fun
