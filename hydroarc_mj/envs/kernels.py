@@ -97,13 +97,13 @@ def env_step(run, k0, k1, du):
                                    bound.log, k0, k1, du)
     n = bound.run.n
     last_k1 = k1
-    logged = min(k1, n) if status == loop.OK else (k if status == loop.INVALID_COMMAND else k + 1)
+    logged = loop.samples_logged(status, k, k1, n)
     if status == loop.OK and logged == n - 1:
         status, k, cav2, u = bound.loop(bound.step, bound.theta, bound.plant, bound.run, bound.args, bound.state,
                                         bound.log, n - 1, n, du)
         cav += cav2
         last_k1 = n
-        logged = n if status == loop.OK else (k if status == loop.INVALID_COMMAND else k + 1)
+        logged = loop.samples_logged(status, k, n, n)
     k_end = min(logged, n - 1)
     hit, x = run.hit, run.x
     nj = hit.shape[0]

@@ -144,6 +144,14 @@ def reward_terms(weights: dict, tracking, effort, terminated, actions_left) -> d
             "termination": weights["termination"] * actions_left * terminated}
 
 
+def step_info(t, q, q_des, u, tracking, terms: dict) -> dict:
+    """A step's info (docs/envs.md): the observation's time, the true angles, the reference, the applied
+    command at the action's last sample, the unweighted tracking term [mrad] and each reward term (negative).
+    Floats and (n,) arrays for one env, arrays over the envs for a vector env."""
+    return {"t": t, "q": q, "q_des": q_des, "u": u, "tracking_error_mrad": tracking,
+            **{f"reward_{name}": -value for name, value in terms.items()}}
+
+
 class StepOutput(NamedTuple):
     """What the compiled step writes (:class:`~hydroarc_mj.envs.kernels.EnvRun`'s arrays)."""
 
@@ -234,15 +242,16 @@ class TrackEnv(gym.Env):
         ctrl, self._gain_set, self._options = self.controller()
         s = start(self.plant, ctrl, self.motion, self.motion_duration, self.control_dt, self.scenario.noise_model(),
                   noise_seed, self.scenario.disturbance_torque())
-        ep = self.episode = Episode(self.plant, ctrl, self.motion, control_dt=self.control_dt, begun=s, segments=True)
-        self.steps = kernels.compiled_steps(ep.bound)
+        ep = self.episode = Episode(self.plant, ctrl, self.motion, control_dt=self.control_dt, begun=s)
+        bound = loop.bind(ep.kernel, ep.native, ep.run, ep.log)   # one action a call: the run bound once
+        self.steps = kernels.compiled_steps(bound)
         nj = self.n_joints
         self.out = out if out is not None else StepOutput(
             np.zeros(4 * nj), np.zeros(self.observation_space.shape), np.zeros(nj, np.bool_), np.zeros(6, np.int64),
             np.zeros(nj), np.zeros(2))
         space = self.observation_space
         #: the episode as the compiled step takes it (it writes into :attr:`out`)
-        self.env_run = self.steps.make(ep.bound.bound, self.reference, space.low, space.high, self.joint_lo,
+        self.env_run = self.steps.make(bound.bound, self.reference, space.low, space.high, self.joint_lo,
                                        self.joint_hi, self.u_max, *self.out)
         return ep
 
@@ -320,11 +329,9 @@ class TrackEnv(gym.Env):
 
     def info(self, ep: Episode, k: int, x: np.ndarray, terms: dict, tracking_error: float = 0.0) -> dict:
         """What a step or reset reports besides the observation (docs/envs.md): x is the true state at sample k."""
-        block = ep.log.block
-        last = max(ep.k - 1, 0)
-        return {"t": k * self.control_dt, "q": x[:self.n_joints].copy(), "q_des": self.reference[k, 0].copy(),
-                "u": block[last, kernels.U_ROW].copy() if ep.k else np.zeros(self.n_joints),
-                "tracking_error_mrad": tracking_error, **{f"reward_{name}": -value for name, value in terms.items()}}
+        u = ep.log.block[ep.k - 1, kernels.U_ROW].copy() if ep.k else np.zeros(self.n_joints)
+        return step_info(k * self.control_dt, x[:self.n_joints].copy(), self.reference[k, 0].copy(), u,
+                         tracking_error, terms)
 
     def result(self) -> RunResult:
         """The episode so far as a run's result (the arrays every report reads; the whole run once it ended)."""

@@ -20,7 +20,7 @@ from numba import typed
 
 from hydroarc_mj.arm.native import timers_off
 from hydroarc_mj.envs import kernels
-from hydroarc_mj.envs.track import StepOutput, TrackEnv, reward_terms
+from hydroarc_mj.envs.track import StepOutput, TrackEnv, reward_terms, step_info
 from hydroarc_mj.run import loop
 
 
@@ -127,16 +127,15 @@ class TrackVectorEnv(VectorEnv):
         truncated = stepping & ~terminated & (ks >= n)
         first = self.envs[0]
         terms = reward_terms(first.weights, out.terms[:, 0], out.terms[:, 1], terminated, first.actions_left(k_end))
-        rewards = -(terms["tracking"] + terms["effort"] + terms["termination"])
+        rewards = -sum(terms.values())
         fresh = stepping & ~diverged           # a diverged env's last observation stands
         self._last_obs[fresh] = out.obs[fresh]
         obs = self._last_obs.copy()
         nj = self.n_joints
         last = np.maximum(ks - 1, 0)
         u = np.stack([self.envs[i].episode.log.block[last[i], kernels.U_ROW] for i in range(self.num_envs)])
-        values = {"t": k_end * first.control_dt, "q": out.x[:, :nj].copy(), "q_des": first.reference[k_end, 0],
-                  "u": u, "tracking_error_mrad": out.terms[:, 0].copy(),
-                  **{f"reward_{name}": -value for name, value in terms.items()}}
+        values = step_info(k_end * first.control_dt, out.x[:, :nj].copy(), first.reference[k_end, 0], u,
+                           out.terms[:, 0].copy(), terms)
         infos = {}
         for key, value in values.items():   # Gymnasium's vector info: the values and the mask of envs that have them
             infos[key], infos[f"_{key}"] = value, stepping.copy()

@@ -100,14 +100,14 @@ class Episode:
     (:meth:`~hydroarc_mj.control.controller.Controller.kernel`); the other arguments are
     :func:`~hydroarc_mj.run.simulate.simulate`'s; ``begun`` a run :func:`start` has set up (then the others
     but ``plant`` and ``controller`` are not read), ``kernel`` the controller's, where it was asked for
-    already. ``segments``: the run will be advanced in many short segments, so it is bound once to its
-    loop (:func:`~hydroarc_mj.run.loop.bind`: a microsecond a call instead of a fraction of a millisecond,
-    after a first compile per law). ``k`` is the next sample to run.
+    already. ``k`` is the next sample to run. Each :meth:`advance` passes the law's function pointers to
+    the loop, about 0.2 ms a call: code that advances by many short segments binds the run once instead
+    (:func:`~hydroarc_mj.run.loop.bind`, as the environments do).
     """
 
     def __init__(self, plant, controller: Controller, motion, duration: float | None = None,
                  control_dt: float = CONTROL_DT, noise=None, seed: int = 0, disturbance=None,
-                 begun: Start | None = None, kernel: Kernel | None = None, segments: bool = False):
+                 begun: Start | None = None, kernel: Kernel | None = None):
         self.plant, self.controller = plant, controller
         s = start(plant, controller, motion, duration, control_dt, noise, seed, disturbance) if begun is None else begun
         get = getattr(plant, "native", None)
@@ -133,8 +133,7 @@ class Episode:
         self.wall_time = 0.0
         self._zero = np.zeros(self.n_joints)
         self._check_theta_writer()
-        self.bound = loop.bind(self.kernel, self.native, self.run, self.log) if segments else None
-        self._loop = None if segments else loop.compiled_loop(self.kernel, self.native, self.run, self.log)
+        self._loop = loop.compiled_loop(self.kernel, self.native, self.run, self.log)
 
     def _check_theta_writer(self) -> None:
         k_theta = self.log.theta.shape[1]
@@ -162,11 +161,8 @@ class Episode:
         kern, du = self.kernel, self._zero if du is None else du
         t0 = time.perf_counter()
         with timers_off():
-            if self.bound is not None:
-                status, k, cav, u = self.bound.advance(self.bound.bound, self.k, k1, du)
-            else:
-                status, k, cav, u = self._loop(kern.step, kern.theta, self.native, self.run, kern.args, kern.state,
-                                               self.log, self.k, k1, du)
+            status, k, cav, u = self._loop(kern.step, kern.theta, self.native, self.run, kern.args, kern.state,
+                                           self.log, self.k, k1, du)
         self.wall_time += time.perf_counter() - t0
         self.settle(status, k, cav, u, k1)
         return status
@@ -175,14 +171,11 @@ class Episode:
         """Take in what the loop returned for a segment that was to end at k1 (:meth:`advance`; a batch of
         episodes advanced in one call settles each)."""
         self.cavitation_samples += cav
+        self.k = loop.samples_logged(status, k, k1, self.n)
         if status == loop.INVALID_COMMAND:
             self.failure = invalid_command(self.controller, u, k * self.run.control_dt, self.log.block, k)
-            self.k = k
         elif status == loop.DIVERGED:
             self.failure = Failure.from_exception(self.plant.divergence(), with_traceback=False)
-            self.k = k + 1
-        else:
-            self.k = min(k1, self.n)
 
     def result(self, case_name: str = "custom", gain_set: str | None = None, gains: dict | None = None) -> RunResult:
         """What has run so far as a RunResult (the whole run once :attr:`done`)."""

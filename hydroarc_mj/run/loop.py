@@ -105,12 +105,22 @@ def record(k, t, x, F, q_meas, qd_meas, P1_meas, P2_meas, u, ref, block, t_log, 
         block[k, 6, i] = min(max(u[i], -u_max), u_max)
         block[k, 7, i] = q_meas[i]
         block[k, 8, i] = F[i]
-        block[k, 11, i] = qd_meas[i]
-        block[k, 12, i] = P1_meas[i]
-        block[k, 13, i] = P2_meas[i]
+        block[k, QD_MEAS_ROW, i] = qd_meas[i]
+        block[k, P1_MEAS_ROW, i] = P1_meas[i]
+        block[k, P2_MEAS_ROW, i] = P2_meas[i]
         if x[2 * nj + i] <= pmin or x[3 * nj + i] <= pmin:
             cav = 1
     return cav
+
+
+@njit(cache=True)
+def samples_logged(status, k, k1, n):
+    """The samples logged after :func:`closed_loop` returned ``status`` and its last sample ``k`` for a segment
+    that was to end at k1 of n: k1 (at most n) when it ran through, k before an invalid command at sample
+    k, k + 1 when the plant diverged after sample k."""
+    if status == OK:
+        return min(k1, n)
+    return k if status == INVALID_COMMAND else k + 1
 
 
 def closed_loop(step, theta, plant, run, args, state, log, k0, k1, du):
@@ -280,23 +290,18 @@ def make_bound(loop, step, theta, plant, run, args, state, log):
     return BoundLoop(loop, step, theta, plant, run, args, state, log)
 
 
-def advance_bound(bound, k0, k1, du):
-    """:func:`closed_loop` of a bound run over samples k0 .. k1 - 1 (its return value)."""
-    return bound.loop(bound.step, bound.theta, bound.plant, bound.run, bound.args, bound.state, bound.log, k0, k1, du)
-
-
 class Bound(NamedTuple):
-    """A run bound to its compiled loop: ``advance(bound, k0, k1, du)`` is :func:`closed_loop` over samples
-    k0 .. k1 - 1 (GIL-free); ``law`` the law it runs (what :func:`law_copy` names a function after)."""
+    """A run bound to its compiled loop (``bound``: compiled code calls ``bound.loop(bound.step, ...)``,
+    :func:`hydroarc_mj.envs.kernels.env_step`), and the law it runs (what :func:`law_copy` names a function
+    after)."""
 
     bound: BoundLoop
-    advance: object
     law: object
 
 
 def bind(kernel, plant: NativePlant, run: LoopRun, log: LoopLog) -> Bound:
     """This kernel's run on ``plant`` bound once to its compiled loop (:func:`compiled_loop`), the
-    constructor and the advancing functions compiled per law signature and cached like the loop."""
+    constructor compiled per law signature and cached like the loop."""
     fn = compiled_loop(kernel, plant, run, log)
     (sig,) = fn.signatures
     loop_t = types.FunctionType(fn.overloads[sig].signature.return_type(*sig))
@@ -304,11 +309,8 @@ def bind(kernel, plant: NativePlant, run: LoopRun, log: LoopLog) -> Bound:
     bound_t = BoundLoopType(list(zip(BOUND_FIELDS, fields)))
     key = ("bound", fields)
     with _lock:
-        funcs = _compiled.get(key)
-        if funcs is None:
+        make = _compiled.get(key)
+        if make is None:
             make = njit(bound_t(*fields), cache=True)(law_copy(kernel.step, make_bound))
-            advance = njit(fn.overloads[sig].signature.return_type(bound_t, types.int64, types.int64, _ROW),
-                           cache=True, nogil=True)(law_copy(kernel.step, advance_bound))
-            funcs = _compiled[key] = (make.overloads[fields].entry_point, advance)
-    make, advance = funcs
-    return Bound(make(fn, kernel.step, kernel.theta, plant, run, kernel.args, kernel.state, log), advance, kernel.step)
+            make = _compiled[key] = make.overloads[fields].entry_point
+    return Bound(make(fn, kernel.step, kernel.theta, plant, run, kernel.args, kernel.state, log), kernel.step)

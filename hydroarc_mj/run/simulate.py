@@ -24,7 +24,6 @@ from hydroarc_mj.arm.params import ArmParams
 from hydroarc_mj.arm.plant import SimulationDiverged
 from hydroarc_mj.control.controller import Controller
 from hydroarc_mj.run.episode import (  # noqa: F401  (CONTROL_DT, PLANT_DT, substeps: the loop's constants, read here)
-    CAVITATION_MARGIN,
     CONTROL_DT,
     PLANT_DT,
     Episode,
