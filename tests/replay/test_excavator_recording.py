@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
+from rrd_reading import column, rrd_chunks  # tests/ is on sys.path (pytest rootdir)
 
 from hydroarc_mj.arm.machine import load_machine
 from hydroarc_mj.replay import recording
@@ -52,27 +53,12 @@ def rrd(run, tmp_path_factory):
 @pytest.fixture(scope="module")
 def chunks(rrd):
     """entity path -> (static chunks, temporal chunks)."""
-    out = {}
-    for ch in RrdReader(rrd).stream().to_chunks():
-        static, temporal = out.setdefault(ch.entity_path.lstrip("/"), ([], []))
-        (static if ch.is_static else temporal).append(ch)
-    return out
+    return rrd_chunks(rrd)
 
 
 @pytest.fixture(scope="module")
 def model(run):
     return load_machine("excavator").build(payload=run.payload)
-
-
-def column(chunk_list, name):
-    times, values = [], []
-    for ch in chunk_list:
-        rb = ch.to_record_batch()
-        times.append(rb.column("time").cast("int64").to_numpy())
-        values.extend(rb.column(name).to_pylist())
-    t = np.concatenate(times)
-    order = np.argsort(t, kind="stable")
-    return t[order], [values[i] for i in order]
 
 
 def series(chunks, path):

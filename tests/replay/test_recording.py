@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
+from rrd_reading import column, rrd_chunks  # tests/ is on sys.path (pytest rootdir)
 
 from hydroarc_mj.arm.model import build_model
 from hydroarc_mj.arm.params import JOINT_NAMES
@@ -62,23 +63,7 @@ def rrd(run, tmp_path_factory):
 @pytest.fixture(scope="module")
 def chunks(rrd):
     """entity path -> (static chunks, temporal chunks)."""
-    out = {}
-    for ch in RrdReader(rrd).stream().to_chunks():
-        static, temporal = out.setdefault(ch.entity_path.lstrip("/"), ([], []))
-        (static if ch.is_static else temporal).append(ch)
-    return out
-
-
-def column(chunk_list, name):
-    """A component column of the temporal chunks, concatenated and ordered by time."""
-    times, values = [], []
-    for ch in chunk_list:
-        rb = ch.to_record_batch()
-        times.append(rb.column("time").cast("int64").to_numpy())
-        values.extend(rb.column(name).to_pylist())
-    t = np.concatenate(times)
-    order = np.argsort(t, kind="stable")
-    return t[order], [values[i] for i in order]
+    return rrd_chunks(rrd)
 
 
 def test_expected_entities_exist(chunks, run):
