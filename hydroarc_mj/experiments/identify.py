@@ -17,7 +17,8 @@ into the samples after it), those of different windows much less. The standard e
 (+-1.96 standard errors, on the log scale for the positive parameters) follow; with a handful of windows
 they are rough, and a bias the windows share (a starting state read with noise) is not in them. A
 parameter whose relative standard error exceeds :data:`POORLY_EXCITED` (or whose column of J is zero) is
-named in a warning: the log does not excite it.
+named in a warning: the log does not excite it (a linear parameter's error is taken against the larger of its
+value and its fitted unit, so that a value near zero, such as no payload, is not named for being small).
 
 Validation: the held-out part is simulated in windows the same way, with the fitted and with the
 starting parameters, and the RMS error per joint is reported for both.
@@ -318,7 +319,9 @@ def identify(log: MachineLog, machine, fit, window: float = 1.0, holdout: float 
         else:
             value, se = values[i], se_x * p.scale
             low, high = value - 1.96 * se, value + 1.96 * se
-            relative = se / abs(value) if value else math.inf
+            # against the value, or against the parameter's unit where the value is near zero (a payload of
+            # 0.08 +- 0.4 kg is identified: the log says there is none)
+            relative = se / max(abs(value), p.scale)
         rows.append(dict(label=p.label, field=p.field, unit=FITTABLE[p.field][2], start=p.start, value=value,
                          std_error=se, low=low, high=high, relative=relative))
         if cols[i] == 0.0 or not relative <= POORLY_EXCITED:

@@ -73,6 +73,16 @@ def test_a_log_at_rest_excites_neither_the_bulk_modulus_nor_the_friction(tmp_pat
     assert "beta_e" in named and "coulomb_friction[boom_cyl]" in named and "does not excite" in named
 
 
+def test_no_payload_is_identified_as_none_not_as_unexcited(tmp_path):
+    """Measured on 0.5 s of case 3 (at rest, no payload): 0.08 +- 0.38 kg, no warning; its standard error is
+    taken against the payload's unit (6 kg on the arm), not against a value near zero."""
+    sc = get_case("noise").override({"duration": 0.5})
+    log = read_log(write_log(run_case(sc, "pid"), tmp_path / "rest.parquet"), ("swing", "boom", "stick"))
+    fit = identify(log, "arm", ["payload"], window=0.1)
+    (r,) = fit.parameters
+    assert abs(r["value"]) < 0.5 and r["low"] <= 0.0 <= r["high"] and fit.warnings == [], (r, fit.warnings)
+
+
 def test_the_excavators_payload(tmp_path):
     """Measured: 892.5 kg, standard error 19.5 kg (from 3 s of log; from 2 s it was 865 +- 1.7 kg: with three
     fitted windows the interval is too narrow, docs/experiments.md)."""
