@@ -632,7 +632,8 @@ def _train_residual(args) -> int:
 
 # ------------------------------------------------------------------------------------------- identify
 def _add_identify(sub) -> None:
-    p = sub.add_parser("identify", help="fit a machine's parameters to a log (output error over short windows)",
+    p = sub.add_parser("identify", help="fit a machine's parameters to a log (equation error, then output error "
+                                        "over short windows)",
                        description="Fit the named parameters of a machine to a log (Parquet or CSV: t, u_<joint>, "
                                    "q_<joint>, optionally qd_, P1_, P2_; docs/experiments.md), with standard errors, "
                                    "warnings for what the log does not excite and a validation on its held-out "
@@ -650,6 +651,9 @@ def _add_identify(sub) -> None:
     p.add_argument("--window", type=positive_float, default=1.0, help="window length [s] (default 1)")
     p.add_argument("--holdout", type=positive_float, default=0.25,
                    help="the log's last fraction kept for validation (default 0.25)")
+    p.add_argument("--method", choices=("both", "equation", "output"), default="both",
+                   help="equation error then output error (default), the equation error alone (fast; needs the "
+                        "pressures, and no valve field), or the output error alone")
     p.add_argument("--workers", type=positive_int, default=None, help="threads for the windows (default: the cores)")
     p.set_defaults(func=_identify)
 
@@ -660,7 +664,8 @@ def _identify(args) -> int:
 
     try:
         with Executor("threads", workers=args.workers) as executor:
-            fit = run_identify(args.log, args.machine, args.fit, args.out, args.window, args.holdout, executor)
+            fit = run_identify(args.log, args.machine, args.fit, args.out, args.window, args.holdout, executor,
+                               args.method)
     except ValueError as exc:
         print(f"hydroarc identify: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

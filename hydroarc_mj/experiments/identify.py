@@ -1,14 +1,24 @@
-"""Fitting a machine's parameters to a log (``hydroarc identify``): output error over short windows.
+"""Fitting a machine's parameters to a log (``hydroarc identify``): equation error, refined by output error.
 
 The log (:mod:`hydroarc_mj.run.machine_log`) is split in time: the first part is fitted, the last
-(``holdout``, a fraction) is kept for validation. The fitted part is cut into windows of ``window`` seconds.
+(``holdout``, a fraction) is kept for validation.
+
+Equation error (where the log has pressures; :mod:`hydroarc_mj.experiments.equation_error`): the pressure and
+motion equations, linear in the bulk modulus, the flow-gain scale, the leakage, the friction and the payload,
+regressed on the fitted part's signals and their filtered derivatives. Fast (a second or two), and biased by
+sensor noise in its regressors; its values are where the output error starts, where they simulate the fitted
+part better than the machine's file does (both are tried; the lower cost wins).
+
+Output error: the fitted part is cut into windows of ``window`` seconds.
 Each window is simulated on the machine with the candidate parameters, from the state the log holds at its
-start (q, and qd, P1, P2 where logged; else at rest, with the pressures that hold the machine there), under
+start (q; qd as the filtered derivative of q, :func:`start_velocities`; P1, P2 where logged, else the pressures
+that hold the machine there), under
 the logged valve commands held sample by sample; the residuals are the simulated readings against the logged
 ones, each signal divided by its weight (:data:`WEIGHTS`: q [rad], qd [rad/s], P [Pa]). Windows keep the
 open-loop drift short, so that a window's error measures the model, not the integration of earlier errors;
 they run in parallel on the one executor. ``scipy.optimize.least_squares`` (trust-region reflective, bounds,
 finite-difference Jacobian) minimises the sum of squares over every window, positive parameters on a log scale.
+The valve's deadband and bandwidth enter only here.
 
 Confidence: at the optimum, with J the Jacobian in the fitted coordinates, the covariance is the
 cluster-robust sandwich with the windows as clusters, (J^T J)^-1 (sum over windows of J_w^T r_w r_w^T J_w)
@@ -16,15 +26,15 @@ cluster-robust sandwich with the windows as clusters, (J^T J)^-1 (sum over windo
 into the samples after it), those of different windows much less. The standard error and the 95 % interval
 (+-1.96 standard errors, on the log scale for the positive parameters) follow; with a handful of windows
 they are rough, and a bias the windows share (a starting state read with noise) is not in them. A
-parameter whose relative standard error exceeds :data:`POORLY_EXCITED` (or whose column of J is zero) is
-named in a warning: the log does not excite it (a linear parameter's error is taken against the larger of its
-value and its fitted unit, so that a value near zero, such as no payload, is not named for being small).
+parameter whose relative standard error exceeds :data:`POORLY_EXCITED`, or a change of which by that share
+moves the simulated readings by less than UNSEEN of their weights (RMS), is named in a warning: the log does not excite
+it (a linear parameter's error is taken against the larger of its value and its fitted unit, so that a value
+near zero, such as no payload, is not named for being small).
+``method="equation"`` stops after the equation error: its values and its own standard errors (the same
+sandwich over blocks of the regression's rows) are the result.
 
 Validation: the held-out part is simulated in windows the same way, with the fitted and with the
 starting parameters, and the RMS error per joint is reported for both.
-
-Not done here: an equation-error first stage (regressing the pressure and motion equations on the logged
-derivatives, which is linear in several of the parameters); the fit starts from the machine's file instead.
 """
 
 from __future__ import annotations
@@ -36,10 +46,12 @@ from pathlib import Path
 
 import numpy as np
 
+from hydroarc_mj.arm.hydraulics_file import MOTOR_CLASS
 from hydroarc_mj.arm.machine import Machine, load_machine
 from hydroarc_mj.arm.model import ModelIds
 from hydroarc_mj.arm.params import ArmParams
 from hydroarc_mj.arm.plant import HydraulicArm, SimulationDiverged
+from hydroarc_mj.experiments import equation_error
 from hydroarc_mj.run.machine_log import MachineLog
 from hydroarc_mj.run.simulate import substeps
 
@@ -57,10 +69,14 @@ FITTABLE = {
     "payload": (False, False, "kg", None),
 }
 LINEAR_SCALE = {"leakage_internal": 1e-12, "valve_deadband": 0.01}   # the fitted unit of the others
+MOTOR_UNITS = {"coulomb_friction": "N m", "viscous_friction": "N m s/rad"}   # at a motor's shaft
 WEIGHTS = {"q": 1e-4, "qd": 1e-2, "P": 1e5}     # each signal's residual divided by this [rad, rad/s, Pa]
 POORLY_EXCITED = 0.5                             # relative standard error above which a parameter is named
+UNSEEN = 1e-3                                    # RMS movement [weights] below which a change is unseen
 DIVERGED_RESIDUAL = 1e3                          # the residual of every sample of a window whose run diverged
-START_AVERAGE = 5                                # samples either side averaged for a window's starting state
+START_AVERAGE = 5                                # samples either side averaged for a window's starting pressures
+START_VELOCITY_S = 0.1                           # [s] the filter of q that gives a window's starting velocities
+METHODS = ("both", "equation", "output")         # equation error then output error; either alone
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +89,7 @@ class Parameter:
     start: float
     log: bool
     scale: float
+    unit: str = ""
 
     def to_x(self, value: float) -> float:
         return math.log(value) if self.log else value / self.scale
@@ -120,7 +137,10 @@ def parameters(fit, machine: Machine, params: ArmParams, payload: float) -> list
             if not v > 0:
                 v = scale if default is None else default
             label = f"{name}[{names[i]}]" if per_actuator else name
-            out.append(Parameter(name, i if per_actuator else None, label, float(v), positive, scale))
+            unit = FITTABLE[name][2]
+            if per_actuator and params.kinds[i] == MOTOR_CLASS:
+                unit = MOTOR_UNITS.get(name, unit)
+            out.append(Parameter(name, i if per_actuator else None, label, float(v), positive, scale, unit))
     if not out:
         raise ValueError("--fit: name at least one parameter")
     return out
@@ -161,19 +181,36 @@ def windows(log: MachineLog, start: int, stop: int, length: int) -> list[Window]
     return [Window(a, b) for a, b in zip(edges[:-1], edges[1:]) if b - a >= 2]
 
 
-def start_state(log: MachineLog, k: int) -> dict:
-    """The state a window starts from at sample k: q as logged, and qd, P1, P2 (where logged) averaged over
-    the samples k - START_AVERAGE .. k + START_AVERAGE, so that one sample's sensor noise does not set the
-    window's whole course (a velocity error integrates into every later angle)."""
+def start_velocities(log: MachineLog) -> np.ndarray:
+    """(N, n) the joint velocities a window starts from: the cubic Savitzky-Golay derivative of the logged q over
+    :data:`START_VELOCITY_S`, also where qd is logged. A start velocity's error integrates into every later angle
+    of its window: on the excavator's noise case (5e-5 rad on q, 5e-3 rad/s on qd) the logged qd averaged over
+    11 samples left beta_e at 1.30e9 (95 % interval 1.21e9 .. 1.39e9) for a truth of 1.4e9 and the bucket's
+    held-out error at 0.25 mrad; from the derivative of q, 1.37e9 (1.32e9 .. 1.42e9) and 0.087 mrad (the paper
+    arm's fit moved by less than its intervals)."""
+    from scipy.signal import savgol_filter
+
+    dt = float(np.median(np.diff(log.t)))
+    w = min(int(round(START_VELOCITY_S / dt)) | 1, log.t.size if log.t.size % 2 else log.t.size - 1)
+    if w < 5:
+        return np.gradient(log.q, log.t, axis=0)
+    return savgol_filter(log.q, w, 3, deriv=1, delta=dt, axis=0, mode="interp")
+
+
+def start_state(log: MachineLog, k: int, qd: np.ndarray) -> dict:
+    """The state a window starts from at sample k: q as logged, qd from ``qd`` (:func:`start_velocities`), and
+    P1, P2 (where logged) averaged over the samples k - START_AVERAGE .. k + START_AVERAGE, so that one sample's
+    sensor noise does not set the window's whole course."""
     a, b = max(k - START_AVERAGE, 0), min(k + START_AVERAGE + 1, log.t.size)
     mean = lambda f: None if getattr(log, f) is None else getattr(log, f)[a:b].mean(axis=0)
-    return dict(q=log.q[k], P1=mean("P1"), P2=mean("P2"), qd=mean("qd"))
+    return dict(q=log.q[k], P1=mean("P1"), P2=mean("P2"), qd=qd[k])
 
 
-def simulate_window(arm: HydraulicArm, log: MachineLog, w: Window, n_sub: int) -> dict[str, np.ndarray]:
-    """The readings (q, and qd, P1, P2 where the log has them) simulated over a window, samples k0 + 1 .. k1."""
+def simulate_window(arm: HydraulicArm, log: MachineLog, w: Window, n_sub: int, qd: np.ndarray) -> dict:
+    """The readings (q, and qd, P1, P2 where the log has them) simulated over a window, samples k0 + 1 .. k1,
+    from the start velocities ``qd``."""
     k0 = w.k0
-    arm.reset(**start_state(log, k0))
+    arm.reset(**start_state(log, k0, qd))
     fields = [f for f in ("q", "qd", "P1", "P2") if getattr(log, f) is not None]
     out = {f: np.empty((w.k1 - k0, arm.n)) for f in fields}
     for j, k in enumerate(range(k0, w.k1)):
@@ -186,10 +223,10 @@ def simulate_window(arm: HydraulicArm, log: MachineLog, w: Window, n_sub: int) -
     return out
 
 
-def window_residuals(arm: HydraulicArm, log: MachineLog, w: Window, n_sub: int) -> np.ndarray:
+def window_residuals(arm: HydraulicArm, log: MachineLog, w: Window, n_sub: int, qd: np.ndarray) -> np.ndarray:
     """(simulated - logged) / weight over a window, every signal the log has, flattened."""
     try:
-        sim = simulate_window(arm, log, w, n_sub)
+        sim = simulate_window(arm, log, w, n_sub, qd)
     except SimulationDiverged:
         size = (w.k1 - w.k0) * arm.n * sum(getattr(log, f) is not None for f in ("q", "qd", "P1", "P2"))
         return np.full(size, DIVERGED_RESIDUAL)
@@ -230,6 +267,7 @@ class Problem:
         if len(self.fit_windows) < 1 or len(self.check_windows) < 1:
             raise ValueError(f"{log.source}: {n} samples ({log.t[-1] - log.t[0]:.3g} s) are too few for a fit and a "
                              f"validation in windows of {window:g} s (holdout {holdout:g})")
+        self.start_qd = start_velocities(log)
         self.executor = executor
         self.evaluations = 0
 
@@ -240,7 +278,7 @@ class Problem:
     def residuals_of(self, values, which: list[Window]) -> np.ndarray:
         def one(chunk):
             arm = self.arm(values)
-            return np.concatenate([window_residuals(arm, self.log, w, self.n_sub) for w in chunk])
+            return np.concatenate([window_residuals(arm, self.log, w, self.n_sub, self.start_qd) for w in chunk])
         workers = getattr(self.executor, "workers", None) or 1
         chunks = [which[i::workers] for i in range(min(workers, len(which)))]
         self.evaluations += 1
@@ -274,6 +312,9 @@ class Fit:
     wall_s: float
     problem: Problem
     values: list
+    method: str = "both"
+    equation: equation_error.EquationFit | None = None
+    started_from: str = "file"   # where the output error started: the machine's "file" or the "equation" error
 
     def params(self) -> tuple[ArmParams, float]:
         """(the machine's parameters, payload) with the fitted values."""
@@ -281,64 +322,147 @@ class Fit:
         return apply(self.values, p.plist, p.params, p.payload, p.viscous)
 
 
-def identify(log: MachineLog, machine, fit, window: float = 1.0, holdout: float = 0.25, executor=None) -> Fit:
+def fitted_part(log: MachineLog, stop: int) -> MachineLog:
+    """The log's samples before ``stop``."""
+    cut = {f: getattr(log, f)[:stop] for f in ("t", "u", "q", "qd", "P1", "P2") if getattr(log, f) is not None}
+    return dataclasses.replace(log, **cut)
+
+
+def usable(p: Parameter, value: float) -> bool:
+    """A start the output error can take: finite, and > 0 for a positive (log-scale) field, > 0 for a linear one
+    (a trust-region step from the bound 0 does not leave it)."""
+    return math.isfinite(value) and value > 0
+
+
+def interval_row(p: Parameter, value: float, se_x: float, x: float) -> dict:
+    """A result row from a value and its standard error in the fitted coordinate x (log scale or unit)."""
+    if p.log:
+        se = value * se_x
+        low, high = math.exp(x - 1.96 * se_x), math.exp(x + 1.96 * se_x)
+        relative = se_x
+    else:
+        se = se_x * p.scale
+        low, high = value - 1.96 * se, value + 1.96 * se
+        # against the value, or against the parameter's unit where the value is near zero (a payload of
+        # 0.08 +- 0.4 kg is identified: the log says there is none)
+        relative = se / max(abs(value), p.scale)
+    return dict(label=p.label, field=p.field, unit=p.unit, start=p.start, value=value, std_error=se,
+                low=low, high=high, relative=relative)
+
+
+def excitation_warning(row: dict, moved: float | None = None) -> str | None:
+    """The warning naming a parameter the log does not excite, or None: its relative standard error above
+    POORLY_EXCITED, or (``moved``, output error) a change of it by POORLY_EXCITED of itself moving the simulated
+    readings by less than UNSEEN of their weights, RMS over the fitted samples: on a noise-free log at rest the
+    residuals and the Jacobian are both at round-off and their ratio, the standard error, says nothing (measured:
+    1e-12 .. 2e-12 weights there, 0.6 .. 7 for the paper arm's well-fitted parameters)."""
+    relative = row["relative"]
+    if not relative <= POORLY_EXCITED:
+        return (f"{row['label']}: the log does not excite it (relative standard error "
+                f"{'inf' if not math.isfinite(relative) else f'{relative:.0%}'}); its value is not identified")
+    if moved is not None and not moved >= UNSEEN:
+        return (f"{row['label']}: the log does not excite it (a change of {POORLY_EXCITED:.0%} moves the simulated "
+                f"readings by {moved:.2g} of their weights, RMS); its value is not identified")
+    return None
+
+
+def moved_by(p: Parameter, value: float, column: np.ndarray) -> float:
+    """The RMS change of the weighted residuals for a change of a parameter by POORLY_EXCITED of itself (of its
+    unit, for a linear one near zero), from its Jacobian column in the fitted coordinate."""
+    dx = math.log1p(POORLY_EXCITED) if p.log else POORLY_EXCITED * max(abs(value), p.scale) / p.scale
+    return float(np.linalg.norm(column) / math.sqrt(max(column.size, 1)) * dx)
+
+
+def identify(log: MachineLog, machine, fit, window: float = 1.0, holdout: float = 0.25, executor=None,
+             method: str = "both") -> Fit:
     """Fit the fields ``fit`` of ``machine`` to ``log`` (module docstring)."""
     from scipy.optimize import least_squares
 
+    if method not in METHODS:
+        raise ValueError(f"--method must be one of {', '.join(METHODS)}; got {method!r}")
     t0 = time.perf_counter()
     prob = Problem(log, machine, fit, window, holdout, executor)
-    x0 = np.array([p.to_x(p.start) for p in prob.plist])
-    lower = np.array([-np.inf if p.log else 0.0 for p in prob.plist])
-    # stop when a step changes the cost by less than 1e-8 of itself or the numbers by less than 1e-6 of
-    # themselves: far below what the intervals resolve
-    sol = least_squares(prob.residuals, x0, bounds=(lower, np.inf), x_scale="jac", diff_step=1e-3, xtol=1e-6,
-                        ftol=1e-8, max_nfev=200)
-    values = [p.from_x(v) for p, v in zip(prob.plist, sol.x)]
-    k = len(sol.x)
-    J, r = sol.jac, sol.fun
-    cols = np.linalg.norm(J, axis=0)
-    bread = np.linalg.pinv(J.T @ J)
-    # windows as clusters: the residuals within a window are correlated (an error carries into the samples
-    # after it), those of different windows are not; the sandwich (J^T J)^-1 (sum_w J_w^T r_w r_w^T J_w)
-    # (J^T J)^-1 with the small-sample factor G / (G - 1)
-    meat = np.zeros((k, k))
-    offset = 0
-    for size in prob.window_sizes:
-        g = J[offset:offset + size].T @ r[offset:offset + size]
-        meat += np.outer(g, g)
-        offset += size
-    groups = len(prob.window_sizes)
-    cov = bread @ meat @ bread * (groups / max(groups - 1, 1))
-    rows, warnings = [], []
-    for i, p in enumerate(prob.plist):
-        se_x = math.sqrt(max(cov[i, i], 0.0)) if np.isfinite(cov[i, i]) else math.inf
-        if p.log:
-            value, se = values[i], values[i] * se_x
-            low, high = math.exp(sol.x[i] - 1.96 * se_x), math.exp(sol.x[i] + 1.96 * se_x)
-            relative = se_x
-        else:
-            value, se = values[i], se_x * p.scale
-            low, high = value - 1.96 * se, value + 1.96 * se
-            # against the value, or against the parameter's unit where the value is near zero (a payload of
-            # 0.08 +- 0.4 kg is identified: the log says there is none)
-            relative = se / max(abs(value), p.scale)
-        rows.append(dict(label=p.label, field=p.field, unit=FITTABLE[p.field][2], start=p.start, value=value,
-                         std_error=se, low=low, high=high, relative=relative))
-        if cols[i] == 0.0 or not relative <= POORLY_EXCITED:
-            warnings.append(f"{p.label}: the log does not excite it (relative standard error "
-                            f"{'inf' if not math.isfinite(relative) else f'{relative:.0%}'}); its value is not "
-                            "identified")
+    stage = None
+    if method != "output":
+        stage = equation_error.estimate(fitted_part(log, prob.split), prob.machine, prob.params, prob.payload,
+                                        prob.viscous, prob.plist, prob.n_sub, prob.machine.timestep)
+    if method == "equation":
+        missing = [p.label for p in prob.plist if p.label not in stage.estimates]
+        if missing:
+            why = "the log has no pressures" if log.P1 is None or log.P2 is None else \
+                "the equation error does not determine them"
+            raise ValueError(f"--method equation: {', '.join(missing)}: {why}; fit them with --method both or output")
+        rows, warnings, values = [], list(stage.notes), []
+        for p in prob.plist:
+            e = stage.estimates[p.label]
+            value = e.value
+            if value < 0 and not p.log:      # a non-negative field's estimate below 0: 0, inside its interval
+                value = 0.0 if e.value + 1.96 * e.std_error >= 0 else value
+            if p.log and not value > 0:
+                raise ValueError(f"--method equation: the equation error gives {p.label} = {e.value:.4g} "
+                                 f"(it must be > 0): the log does not determine it; try --method both")
+            x = p.to_x(value)
+            se_x = e.std_error / value if p.log else e.std_error / p.scale
+            row = interval_row(p, value, se_x, x)
+            rows.append(row)
+            values.append(value)
+            w = excitation_warning(row)
+            if w:
+                warnings.append(w)
+        cost, started = math.nan, "equation"
+    else:
+        x0 = np.array([p.to_x(p.start) for p in prob.plist])
+        started = "file"
+        if stage is not None and stage.estimates:
+            xe = np.array([p.to_x(stage.estimates[p.label].value) if p.label in stage.estimates and
+                           usable(p, stage.estimates[p.label].value) else v for p, v in zip(prob.plist, x0)])
+            if np.any(xe != x0) and np.sum(prob.residuals(xe) ** 2) < np.sum(prob.residuals(x0) ** 2):
+                x0, started = xe, "equation"
+        lower = np.array([-np.inf if p.log else 0.0 for p in prob.plist])
+        # stop when a step changes the cost by less than 1e-8 of itself or the numbers by less than 1e-6 of
+        # themselves: far below what the intervals resolve
+        sol = least_squares(prob.residuals, x0, bounds=(lower, np.inf), x_scale="jac", diff_step=1e-3, xtol=1e-6,
+                            ftol=1e-8, max_nfev=200)
+        values = [p.from_x(v) for p, v in zip(prob.plist, sol.x)]
+        k = len(sol.x)
+        J, r = sol.jac, sol.fun
+        bread = np.linalg.pinv(J.T @ J)
+        # windows as clusters: the residuals within a window are correlated (an error carries into the samples
+        # after it), those of different windows are not; the sandwich (J^T J)^-1 (sum_w J_w^T r_w r_w^T J_w)
+        # (J^T J)^-1 with the small-sample factor G / (G - 1)
+        meat = np.zeros((k, k))
+        offset = 0
+        for size in prob.window_sizes:
+            g = J[offset:offset + size].T @ r[offset:offset + size]
+            meat += np.outer(g, g)
+            offset += size
+        groups = len(prob.window_sizes)
+        cov = bread @ meat @ bread * (groups / max(groups - 1, 1))
+        rows, warnings = [], list(stage.notes) if stage is not None else []
+        for i, p in enumerate(prob.plist):
+            se_x = math.sqrt(max(cov[i, i], 0.0)) if np.isfinite(cov[i, i]) else math.inf
+            row = interval_row(p, values[i], se_x, sol.x[i])
+            rows.append(row)
+            w = excitation_warning(row, moved_by(p, values[i], J[:, i]))
+            if w:
+                warnings.append(w)
+        cost = float(sol.cost)
     validation = {}
-    for label, vals in (("fitted", values), ("start", [p.start for p in prob.plist])):
+    compared = [("fitted", values), ("start", [p.start for p in prob.plist])]
+    if method == "both" and stage is not None and all(p.label in stage.estimates for p in prob.plist):
+        eq = [stage.estimates[p.label].value for p in prob.plist]
+        if all(usable(p, v) or (not p.log and v == 0) for p, v in zip(prob.plist, eq)):
+            compared.append(("equation", eq))
+    for label, vals in compared:
         arm = prob.arm(vals)
         for w in prob.check_windows:
-            sim = simulate_window(arm, log, w, prob.n_sub)["q"]
+            sim = simulate_window(arm, log, w, prob.n_sub, prob.start_qd)["q"]
             err = sim - log.q[w.k0 + 1:w.k1 + 1]
             validation.setdefault(label, []).append(err)
     rms = {label: np.sqrt(np.mean(np.vstack(errs) ** 2, axis=0)) for label, errs in validation.items()}
-    table = {j: {"fitted": float(rms["fitted"][i]), "start": float(rms["start"][i])}
-             for i, j in enumerate(log.joints)}
-    return Fit(rows, warnings, table, float(sol.cost), prob.evaluations, time.perf_counter() - t0, prob, values)
+    table = {j: {label: float(v[i]) for label, v in rms.items()} for i, j in enumerate(log.joints)}
+    return Fit(rows, warnings, table, cost, prob.evaluations, time.perf_counter() - t0, prob, values, method,
+               stage, started)
 
 
 def identified_toml(fit: Fit) -> str:
@@ -355,20 +479,45 @@ def identified_toml(fit: Fit) -> str:
     return "# fitted by hydroarc identify\n" + tomli_w.dumps(data)
 
 
+def equation_summary(fit: Fit) -> str:
+    """One sentence on the equation-error stage: rows, filter windows, what it left unexplained, where the output
+    error started."""
+    st = fit.equation
+    if st is None:
+        return "Equation error: not run (--method output)."
+    if not st.rows:
+        return "Equation error: " + ("; ".join(st.notes) or "nothing it determines was fitted or logged") + "."
+    parts = [f"{name} equation {st.rows[name]} rows, filter {1e3 * st.window_s[name]:.0f} ms, "
+             f"{st.unexplained[name]:.2%} unexplained" for name in st.rows]
+    start = {"equation": "the output error started from its values", "file": "the output error started from the "
+             "machine's file (its values simulated the windows worse)"}.get(fit.started_from, "")
+    if fit.method == "equation":
+        start = "the result (no output error)"
+    return f"Equation error: {'; '.join(parts)}; {start}."
+
+
 def report(fit: Fit) -> str:
     """The fit as Markdown: the parameters with their intervals, the warnings, the held-out validation."""
-    lines = ["# hydroarc identify", "", f"Log: `{fit.problem.log.source}`; machine: {fit.problem.machine.label()}; "
-             f"{len(fit.problem.fit_windows)} fitted and {len(fit.problem.check_windows)} held-out windows; "
-             f"{fit.evaluations} evaluations, {fit.wall_s:.1f} s.", "",
-             "| parameter | unit | start | fitted | standard error | 95 % interval |", "|---|---|---|---|---|---|"]
+    prob = fit.problem
+    how = (f"{len(prob.fit_windows)} fitted and {len(prob.check_windows)} held-out windows; {fit.evaluations} "
+           f"evaluations" if fit.method != "equation" else f"{len(prob.check_windows)} held-out windows")
+    est = fit.equation.estimates if fit.equation is not None else {}
+    lines = ["# hydroarc identify", "", f"Log: `{prob.log.source}`; machine: {prob.machine.label()}; method "
+             f"{fit.method}; {how}; {fit.wall_s:.1f} s.", "", equation_summary(fit), "",
+             "| parameter | unit | start | equation error | fitted | standard error | 95 % interval |",
+             "|---|---|---|---|---|---|---|"]
     for r in fit.parameters:
-        lines.append(f"| {r['label']} | {r['unit']} | {r['start']:.4g} | {r['value']:.4g} | {r['std_error']:.2g} | "
-                     f"{r['low']:.4g} .. {r['high']:.4g} |")
+        e = est.get(r["label"])
+        eq = "" if e is None else f"{e.value:.4g} +- {e.std_error:.2g}"
+        lines.append(f"| {r['label']} | {r['unit']} | {r['start']:.4g} | {eq} | {r['value']:.4g} | "
+                     f"{r['std_error']:.2g} | {r['low']:.4g} .. {r['high']:.4g} |")
     lines += ["", "Warnings: " + ("none" if not fit.warnings else ""), *[f"- {w}" for w in fit.warnings], "",
-              "## Held out: RMS error of q, simulated against logged [mrad]", "",
-              "| joint | fitted | start |", "|---|---|---|"]
+              "## Held out: RMS error of q, simulated against logged [mrad]", ""]
+    models = list(next(iter(fit.validation.values())))
+    names = {"fitted": "fitted", "start": "start (file)", "equation": "equation error alone"}
+    lines += ["| joint | " + " | ".join(names[m] for m in models) + " |", "|---" * (len(models) + 1) + "|"]
     for j, v in fit.validation.items():
-        lines.append(f"| {j} | {1e3 * v['fitted']:.4g} | {1e3 * v['start']:.4g} |")
+        lines.append(f"| {j} | " + " | ".join(f"{1e3 * v[m]:.4g}" for m in models) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -384,7 +533,7 @@ def figure(fit: Fit, path) -> Path:
     n = len(log.joints)
     fig, axes = plt.subplots(n, 1, figsize=(7, 1.8 * n), sharex=True, squeeze=False)
     for w in prob.check_windows:
-        sim = simulate_window(arm, log, w, prob.n_sub)["q"]
+        sim = simulate_window(arm, log, w, prob.n_sub, prob.start_qd)["q"]
         t = log.t[w.k0 + 1:w.k1 + 1]
         for j in range(n):
             ax = axes[j, 0]
@@ -403,7 +552,8 @@ def figure(fit: Fit, path) -> Path:
     return path
 
 
-def run_identify(log_path, machine, fit, out, window: float = 1.0, holdout: float = 0.25, executor=None) -> Fit:
+def run_identify(log_path, machine, fit, out, window: float = 1.0, holdout: float = 0.25, executor=None,
+                 method: str = "both") -> Fit:
     """``hydroarc identify``: read and check the log, fit, and write into ``out`` identified.toml (a scenario's
     ``[plant]`` table), report.md, identify.json and validation.png. A bad log or a bad argument is a
     ValueError before anything is written."""
@@ -418,12 +568,14 @@ def run_identify(log_path, machine, fit, out, window: float = 1.0, holdout: floa
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: a file is there, not a folder")
-    result = identify(log, m, fit, window, holdout, executor)
+    result = identify(log, m, fit, window, holdout, executor, method)
     out.mkdir(parents=True, exist_ok=True)
     (out / "identified.toml").write_text(identified_toml(result))
     (out / "report.md").write_text(report(result))
     (out / "identify.json").write_text(json.dumps(strict_json(dict(
-        log=str(log_path), machine=m.label(), fit=list(fit), window_s=window, holdout=holdout,
+        log=str(log_path), machine=m.label(), fit=list(fit), method=method, window_s=window, holdout=holdout,
+        equation_error=None if result.equation is None else dataclasses.asdict(result.equation),
+        started_from=result.started_from,
         parameters=result.parameters, warnings=result.warnings, validation_rms_rad=result.validation,
         cost=result.cost, evaluations=result.evaluations, wall_s=result.wall_s)), indent=1))
     figure(result, out / "validation.png")

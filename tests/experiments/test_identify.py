@@ -39,8 +39,14 @@ def arm_fit(arm_log):
 
 
 def test_the_fit_finds_the_arms_numbers(arm_fit):
-    """Bounds from the measured fit (3 s of log: beta_e -0.54 %, payload -0.055 kg, friction +3.8 % at most;
-    held out 0.07-0.11 mrad) with a margin of 2-4x; a 5 % error in how beta_e enters the model fails them."""
+    """Bounds from the measured fit (3 s of log: beta_e -0.65 %, payload -0.07 kg, friction +6 % at most;
+    held out 0.07-0.11 mrad) with a margin of 2-3x; a 5 % error in how beta_e enters the model fails them. The
+    equation error before it (measured beta_e +0.9 %, payload +0.11 kg, friction -6.4 .. -0.2 %) is where the
+    output error started."""
+    assert arm_fit.started_from == "equation"
+    eq = {k: v.value for k, v in arm_fit.equation.estimates.items()}
+    assert abs(eq["beta_e"] / TRUTH["beta_e"] - 1) < 0.02 and abs(eq["payload"] - PAYLOAD) < 0.3, eq
+    assert all(abs(eq[f"coulomb_friction[{c}]"] / 80.0 - 1) < 0.15 for c in ("swing_cyl", "boom_cyl", "stick_cyl"))
     got = {r["label"]: r for r in arm_fit.parameters}
     assert abs(got["beta_e"]["value"] / TRUTH["beta_e"] - 1) < 0.02
     assert abs(got["payload"]["value"] - PAYLOAD) < 0.25
@@ -84,13 +90,13 @@ def test_no_payload_is_identified_as_none_not_as_unexcited(tmp_path):
 
 
 def test_the_excavators_payload(tmp_path):
-    """Measured: 892.5 kg, standard error 19.5 kg (from 3 s of log; from 2 s it was 865 +- 1.7 kg: with three
-    fitted windows the interval is too narrow, docs/experiments.md)."""
+    """Measured: 898.6 kg, standard error 7.2 kg from 3 s of log (the equation error before it 911.0 +- 2.9 kg;
+    from 2 s, 891.3 +- 10.7 kg); the bound is 4x the measured error."""
     sc = get_case("noise", "excavator").override({"plant.payload": 900.0, "duration": 3.0})
     log = read_log(write_log(run_case(sc, "pid"), tmp_path / "x.parquet"), ("swing", "boom", "arm", "bucket"))
     fit = identify(log, "excavator", ["payload"], window=0.5)
     (r,) = fit.parameters
-    assert abs(r["value"] - 900.0) < 25.0 and r["low"] <= 900.0 <= r["high"], r
+    assert abs(r["value"] - 900.0) < 6.0 and r["low"] <= 900.0 <= r["high"], r
 
 
 def test_bad_input_is_named_and_nothing_is_written(arm_log, tmp_path):
@@ -116,9 +122,11 @@ def test_bad_input_is_named_and_nothing_is_written(arm_log, tmp_path):
 
 def test_the_commands_help_lists_the_fittable_parameters():
     from hydroarc_mj import cli
-    from hydroarc_mj.experiments.identify import FITTABLE
+    from hydroarc_mj.experiments.identify import FITTABLE, METHODS
 
     sub = next(a for a in cli.parser()._actions if a.dest == "command").choices["identify"]
     text = next(a for a in sub._actions if a.dest == "fit").help
     listed = text.split(": ", 1)[1].split(" (")[0].split(", ")
     assert listed == list(FITTABLE)
+    method = next(a for a in sub._actions if a.dest == "method")
+    assert tuple(method.choices) == METHODS
