@@ -9,6 +9,7 @@
     hydroarc bench --quick
     hydroarc crosscheck                                 # MuJoCo plant vs the scipy ODE, shrinking steps
     hydroarc convergence                                # study metrics when the plant step is halved
+    hydroarc integrators                                # Euler and RK4 at 0.125-1 ms: error and study metrics
     hydroarc check-machine mjcf/arm.xml                 # a machine's strokes, volumes, holding pressures, model
     hydroarc render --png docs/arm.png                  # the arm from MuJoCo's offscreen renderer
     hydroarc screenshot RUN.rrd --out docs/replay.png   # a recording in Rerun's web viewer
@@ -360,7 +361,19 @@ def _add_checks(sub) -> None:
     p.add_argument("--steps", type=positive_float, nargs="+",
                    default=[DEFAULT_TIMESTEP, DEFAULT_TIMESTEP / 2, DEFAULT_TIMESTEP / 4],
                    help="plant steps to try [s]; each must divide 1 ms")
+    p.add_argument("--integrator", choices=("euler", "rk4"), default="euler", help="the plant's integrator")
+    p.add_argument("--hold", type=positive_float, default=None, metavar="S",
+                   help="hold the command over samples of S seconds in the plant and the ODE (a controller's "
+                        "sample: the difference is then the integration alone; default: each plant step holds it)")
     p.set_defaults(func=_crosscheck)
+    p = sub.add_parser("integrators", help="the plant's integrators and steps against the scipy ODE and over the "
+                                           "study's metrics",
+                       description="Per integrator and plant step: the open-loop error against the scipy ODE "
+                                   "(command held over 1 ms) and the largest change of any study metric (every "
+                                   "case, controller and gain set) against RK4 and Euler at 0.125 ms.")
+    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, help="worker processes")
+    _add_docs_option(p, "the tables", "integrator-table and integrator-study")
+    p.set_defaults(func=_integrators)
     p = sub.add_parser("convergence", help="how the study's metrics change when the plant step is halved",
                        description="Runs every case and controller at each plant step and prints the largest "
                                    "relative change of the tracking-error metrics between consecutive steps.")
@@ -375,7 +388,27 @@ def _add_checks(sub) -> None:
 def _crosscheck(args) -> int:
     from hydroarc_mj.verify.checks import crosscheck_table
 
-    print(crosscheck_table(args.steps))
+    print(crosscheck_table(args.steps, args.integrator, args.hold))
+    return EXIT_OK
+
+
+def _integrators(args) -> int:
+    from hydroarc_mj.reports.docs_tables import check_block, write_block
+    from hydroarc_mj.verify.checks import INTEGRATOR_BLOCK, INTEGRATOR_STUDY_BLOCK, integrator_table
+
+    try:
+        if args.docs is not None:
+            check_block(args.docs, INTEGRATOR_BLOCK)
+            check_block(args.docs, INTEGRATOR_STUDY_BLOCK)
+    except ValueError as exc:
+        print(f"hydroarc integrators: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    table, study, _ = integrator_table(args.jobs)
+    print(table + "\n" + study)
+    if args.docs is not None:
+        for block, text in ((INTEGRATOR_BLOCK, table), (INTEGRATOR_STUDY_BLOCK, study)):
+            for path in write_block(args.docs, block, text):
+                print(f"wrote {block} into {path}", file=sys.stderr)
     return EXIT_OK
 
 

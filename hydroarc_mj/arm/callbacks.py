@@ -22,7 +22,9 @@ chamber pressures P1, P2, the cavitation volume, and the spool states if the val
   ``act + h act_dot``, less the seal friction. MuJoCo has already filled act_dot for this forward
   pass. Using the pressures at the end of the step (a semi-implicit Euler for the
   pressure-velocity pair) keeps the closed-valve hydraulic spring from gaining energy; the force
-  from ``act`` alone makes it unstable under Euler.
+  from ``act`` alone makes it unstable under Euler. Under MuJoCo's RK4 (the packed ``force_lead`` 0), which
+  integrates the activations with the rest, the force is taken at the current pressures and the spool
+  follows its continuous rates (docs/plant.md, "Integrators").
 
 :func:`suspended` removes whatever act_dyn/act_bias callbacks are installed and puts them back
 afterwards. ``hydroarc_mj.arm.model.build_model`` compiles inside :func:`for_compile`: a *Python* callback

@@ -78,6 +78,10 @@ class CylinderParam(IntEnum):
     # 1 for a cylinder (its chamber volumes change with x), 0 for a rotary motor (fixed volumes: its x,
     # the shaft angle, enters the pressure equations through the flow D xd only)
     swept = 36
+    # 1: the rod force from the next-step pressures act + h act_dot and the spool's exact step transition
+    # (MuJoCo's Euler and implicit integrators, which step the activations by explicit Euler); 0: the force from
+    # the current pressures and the spool's continuous rates (RK4 integrates the activations with the rest)
+    force_lead = 37
 
 
 class CylinderAct(IntEnum):
@@ -409,17 +413,19 @@ def uses_plant_effects(params) -> bool:
                 or params.relief_pressure > 0 or params.air_fraction > 0)
 
 
-def pack_params(params, L0, coulomb, timestep) -> np.ndarray:
+def pack_params(params, L0, coulomb, timestep, force_lead: float = 1.0) -> np.ndarray:
     """(n, N_CYLINDER_PARAMS) packed rows (:class:`CylinderParam`) from an ArmParams, the x = 0
-    lengths L0 [m], the Coulomb friction levels [N] and the plant step [s] (for the spool's exact
-    transition coefficients)."""
+    lengths L0 [m], the Coulomb friction levels [N], the plant step [s] (for the spool's exact
+    transition coefficients) and the integrator's ``force_lead`` (1 for MuJoCo's Euler and implicit
+    integrators, 0 for RK4; :class:`CylinderParam`)."""
     P = CylinderParam
     out = np.zeros((params.n, N_CYLINDER_PARAMS))
     order = spool_order(params)
     omega = spool_omega(params)
     derived = {P.TAG: TAG, P.L0: L0, P.coulomb: coulomb, P.n_act: N_BASE_ACT + order,
                P.extended: float(uses_plant_effects(params)), P.spool_order: order, P.spool_omega: omega,
-               P.spool_damping: params.valve_damping, P.spool_h: timestep, P.p_atm: P_ATM, P.swept: params.swept}
+               P.spool_damping: params.valve_damping, P.spool_h: timestep, P.p_atm: P_ATM, P.swept: params.swept,
+               P.force_lead: float(force_lead)}
     if order:
         coeffs = spool_coefficients(order, omega, params.valve_damping, timestep)
         for field, value in zip((P.spool_a11, P.spool_a12, P.spool_a21, P.spool_a22, P.spool_b1, P.spool_b2),

@@ -64,10 +64,11 @@ class Machine:
         return read_bounds(self.hydraulics)
 
     def build(self, params: ArmParams | None = None, payload: float = 0.0,
-              timestep: float | None = None) -> mujoco.MjModel:
-        """Its compiled model with the hydraulic parameters (default: its file's) and the payload written in."""
+              timestep: float | None = None, integrator: str | None = None) -> mujoco.MjModel:
+        """Its compiled model with the hydraulic parameters (default: its file's) and the payload written in, at
+        the plant step and integrator given (default: the MJCF's)."""
         return build_model(self.params() if params is None else params, payload=payload, xml_path=self.scene,
-                           timestep=timestep)
+                           timestep=timestep, integrator=integrator)
 
     def label(self) -> str:
         """The name tables and messages use: a shipped machine's name, else the MJCF's path."""

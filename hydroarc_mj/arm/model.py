@@ -12,9 +12,15 @@ from hydroarc_mj.arm.assets import ARM_XML, DEFAULT_TIMESTEP, HOME_POSE, MAX_TIM
 from hydroarc_mj.arm.hydraulics import N_BASE_ACT, N_CYLINDER_PARAMS, CylinderParam, pack_params, spool_order
 from hydroarc_mj.arm.params import JOINT_NAMES, ArmParams, default_params
 
-__all__ = ["ARM_XML", "DEFAULT_TIMESTEP", "HOME_POSE", "MJCF_DIR", "SCENE_XML", "ModelIds", "arm_spec", "build_model",
-           "check_payload", "check_step_stability", "compile_spec", "configure_model", "largest_stable_step",
-           "min_chamber_volumes", "packed_params", "payload_geoms", "retracted_lengths", "set_payload"]
+#: the plant integrators a scenario can name: MuJoCo's Euler (the pressures a semi-implicit Euler step with
+#: the force from the next-step pressures) and its RK4 (the pressures integrated with the rest, fourth order)
+INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4}
+DEFAULT_INTEGRATOR = "euler"   # a scenario's plant.integrator where it names none
+
+__all__ = ["ARM_XML", "DEFAULT_INTEGRATOR", "DEFAULT_TIMESTEP", "HOME_POSE", "INTEGRATORS", "MJCF_DIR", "SCENE_XML",
+           "ModelIds", "arm_spec", "build_model", "check_payload", "check_spool_step", "check_step_stability",
+           "compile_spec", "configure_model", "integrator_lead", "largest_stable_step", "min_chamber_volumes",
+           "packed_params", "payload_geoms", "real_stability_limit", "retracted_lengths", "set_payload"]
 
 CYLINDER_NAMES = tuple(f"{j}_cyl" for j in JOINT_NAMES)   # the paper arm's
 PAYLOAD_BODY = "payload"
@@ -249,9 +255,16 @@ def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
         return spec.compile()
 
 
+def integrator_lead(m: mujoco.MjModel) -> float:
+    """The packed ``force_lead`` for the model's integrator: 0 for RK4 (it integrates the activations with the
+    rest), 1 for Euler and the implicit ones (they step the activations by explicit Euler)."""
+    return 0.0 if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 else 1.0
+
+
 def configure_model(m: mujoco.MjModel, params: ArmParams | None = None, payload: float = 0.0,
-                    timestep: float | None = None) -> mujoco.MjModel:
-    """Write the hydraulic parameters, the payload mass and the step into a compiled arm (in place).
+                    timestep: float | None = None, integrator: str | None = None) -> mujoco.MjModel:
+    """Write the hydraulic parameters, the payload mass, the step and the integrator (:data:`INTEGRATORS`;
+    default: the MJCF's) into a compiled arm (in place).
 
     The checks that need the plant step (the stability of the leakage and relief flows under the
     explicit step) are made here, as ValueErrors naming the field.
@@ -264,27 +277,33 @@ def configure_model(m: mujoco.MjModel, params: ArmParams | None = None, payload:
         raise ValueError("the model has no room for the cylinder parameters: compile it from arm_spec()")
     if timestep is not None:
         m.opt.timestep = timestep
+    if integrator is not None:
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}; got {integrator!r}")
+        m.opt.integrator = INTEGRATORS[integrator]
     ids = ModelIds(m)
     m.actuator_user[ids.actuators] = pack_params(params, retracted_lengths(m, params.stroke_margin, ids),
-                                                 params.coulomb_friction, m.opt.timestep)
+                                                 params.coulomb_friction, m.opt.timestep, integrator_lead(m))
     if params.viscous_friction is not None:
         cyl = ~ids.motor
         m.tendon_damping[ids.tendons[cyl]] = params.viscous_friction[cyl]
         # a motor's viscous friction [N m s/rad] at its shaft is gear^2 times that at its joint
         m.dof_damping[ids.dof[ids.motor]] = params.viscous_friction[ids.motor] * ids.gear[ids.motor] ** 2
     check_step_stability(m, params, ids)
+    check_spool_step(m, params)
     set_payload(m, payload)
     return m
 
 
 def build_model(params: ArmParams | None = None, payload: float = 0.0,
-                xml_path: str | Path = SCENE_XML, timestep: float | None = None) -> mujoco.MjModel:
+                xml_path: str | Path = SCENE_XML, timestep: float | None = None,
+                integrator: str | None = None) -> mujoco.MjModel:
     """Compile the arm and write the hydraulic parameters and the payload mass into it (:func:`arm_spec`,
     :func:`compile_spec`, :func:`configure_model`)."""
     check_payload(payload)
     if timestep is not None and not (np.isfinite(timestep) and 0 < timestep <= MAX_TIMESTEP):
         raise ValueError(f"timestep must be in (0, {MAX_TIMESTEP:g}] s; got {timestep}")
-    return configure_model(compile_spec(arm_spec(params, xml_path, timestep)), params, payload, timestep)
+    return configure_model(compile_spec(arm_spec(params, xml_path, timestep)), params, payload, timestep, integrator)
 
 
 def _delay_steps(delay: float, h: float) -> int:
@@ -324,7 +343,44 @@ def largest_stable_step(m: mujoco.MjModel, params: ArmParams, ids: ModelIds | No
     a1, a2 = diag / V[:, 0], diag / V[:, 1]
     lam = 0.5 * params.beta_e * (a1 + a2 + np.sqrt((a1 - a2) ** 2 + 4 * Ci * Ci / (V[:, 0] * V[:, 1])))
     with np.errstate(divide="ignore"):
-        return np.where(lam > 0, 2.0 / lam, np.inf)
+        return np.where(lam > 0, real_stability_limit(m) / lam, np.inf)
+
+
+#: h lambda on the negative real axis up to which a step is stable: Euler 2, classical RK4 2.785
+REAL_STABILITY = {int(mujoco.mjtIntegrator.mjINT_RK4): 2.785}
+#: |h lambda| up to which RK4 is stable for an eigenvalue anywhere in the left half-plane, with a margin: its region's
+#: boundary is 2.62 at its nearest (120 degrees from the positive real axis), 2.785 on the negative real axis
+RK4_DISK = 2.5
+
+
+def real_stability_limit(m: mujoco.MjModel) -> float:
+    """h lambda up to which the model's integrator is stable for a real, negative eigenvalue lambda."""
+    return REAL_STABILITY.get(int(m.opt.integrator), 2.0)
+
+
+def check_spool_step(m: mujoco.MjModel, params: ArmParams) -> None:
+    """ValueError naming valve_bandwidth_hz where RK4 integrates a spool too fast for its step (Euler takes the
+    spool's exact transition and is stable for any bandwidth), or naming valve_delay under RK4."""
+    if integrator_lead(m) != 0.0:
+        return
+    if params.valve_delay > 0:
+        # RK4 evaluates its stages at t + h/2 and t + h, where MuJoCo's delay line hands back a later sample
+        # than the step's own (measured: a 1 ms delay on 0.5 ms steps, 0.23 % of the motion off the ODE)
+        raise ValueError(f"ArmParams.valve_delay = {params.valve_delay:g} s: a valve delay needs integrator \"euler\" "
+                         "(RK4 reads MuJoCo's delay line at its stage times, not at the step's start)")
+    order = spool_order(params)
+    if not order:
+        return
+    omega = 2.0 * np.pi * params.valve_bandwidth_hz
+    # first order: eigenvalue -omega; second order: |lambda| = omega (complex for damping < 1, else the faster
+    # real root omega (zeta + sqrt(zeta^2 - 1)))
+    lam = omega if order == 1 or params.valve_damping <= 1 else \
+        omega * (params.valve_damping + np.sqrt(params.valve_damping ** 2 - 1))
+    if lam * m.opt.timestep > RK4_DISK:
+        h_max = RK4_DISK / lam
+        raise ValueError(f"ArmParams.valve_bandwidth_hz = {params.valve_bandwidth_hz:g} Hz: RK4 integrates the spool "
+                         f"stably only for a plant step <= {h_max:.4g} s; the plant step is {m.opt.timestep:g} s. Use "
+                         f"a smaller step or integrator \"euler\" (the spool's exact step transition)")
 
 
 def check_step_stability(m: mujoco.MjModel, params: ArmParams, ids: ModelIds | None = None) -> None:
@@ -339,7 +395,7 @@ def check_step_stability(m: mujoco.MjModel, params: ArmParams, ids: ModelIds | N
                   f"leakage_external = {params.leakage_external.tolist()}" if np.any(params.leakage_external) else "",
                   f"relief_gain = {params.relief_gain}" if params.relief_pressure > 0 and params.relief_gain < np.inf
                   else ""]
-        raise ValueError(f"ArmParams {', '.join(f for f in fields if f)} [m^3/(s Pa)]: the explicit pressure step "
+        raise ValueError(f"ArmParams {', '.join(f for f in fields if f)} [m^3/(s Pa)]: the pressure step "
                          f"is stable only for a plant step <= {h_max[i]:.4g} s (actuator {ids.actuator_names[i]}); "
                          f"the plant step is {h} s. Use a smaller step or smaller coefficients.")
 

@@ -64,6 +64,7 @@ from hydroarc_mj.arm.hydraulics import (
     saturate,
     seal_friction,
     spool_coefficients,
+    spool_rates,
     spool_step,
     valve_opening,
 )
@@ -401,7 +402,7 @@ def act_dyn_at(m, d, i, lay):
     P2 = _f64(act, A.P2)
     if prm[P.extended] == 0.0:
         # the paper's model: the same arithmetic as before the optional effects existed
-        dP1, dP2, q_cav = paper_rates(prm, _f64(_row(d, lay.d_ctrl, 0), i), P1, P2, x, xd, h)
+        dP1, dP2, q_cav = paper_rates(prm, _f64(_row(d, lay.d_ctrl, 0), i), P1, P2, x, xd, h * prm[P.force_lead])
     else:
         if prm[P.valve_delay] > 0.0:
             # the command MuJoCo's delay line holds for now (its act_dot slot as the scratch result)
@@ -413,7 +414,17 @@ def act_dyn_at(m, d, i, lay):
         u_max = prm[P.u_max]
         u = saturate(u, u_max)
         order = prm[P.spool_order]
-        if order > 0.0:
+        if order > 0.0 and prm[P.force_lead] == 0.0:
+            # RK4: the spool's continuous rates, integrated by MuJoCo with the rest (the exact transition
+            # holds for one explicit step only); the flow uses the spool's position now
+            xv = _f64(act, A.spool)
+            zv = _f64(act, A.spool_rate) if order == 2.0 else 0.0
+            dx, dz = spool_rates(int(order), prm[P.spool_omega], prm[P.spool_damping], xv, zv, u)
+            _store_f64(act_dot + 8 * A.spool, dx)
+            if order == 2.0:
+                _store_f64(act_dot + 8 * A.spool_rate, dz)
+            valve = saturate(xv, u_max)
+        elif order > 0.0:
             if h == prm[P.spool_h]:
                 a11, a12, a21, a22, b1, b2 = (prm[P.spool_a11], prm[P.spool_a12], prm[P.spool_a21],
                                               prm[P.spool_a22], prm[P.spool_b1], prm[P.spool_b2])
@@ -431,7 +442,8 @@ def act_dyn_at(m, d, i, lay):
             valve = xn
         else:
             valve = u
-        dP1, dP2, q_cav = cylinder_rates(prm, valve_opening(valve, prm[P.valve_deadband]), P1, P2, x, xd, h)
+        dP1, dP2, q_cav = cylinder_rates(prm, valve_opening(valve, prm[P.valve_deadband]), P1, P2, x, xd,
+                                         h * prm[P.force_lead])
     _store_f64(act_dot + 8 * A.P1, dP1)
     _store_f64(act_dot + 8 * A.P2, dP2)
     _store_f64(act_dot + 8 * A.V_cav, q_cav)
@@ -448,7 +460,7 @@ def act_bias_at(m, d, i, lay):
     P = CylinderParam
     adr = _int_at(m, lay.m_actadr, i)
     out = _int_at(m, lay.m_outadr, i)
-    h = _load_f64(m + lay.m_timestep)
+    h = _load_f64(m + lay.m_timestep) * _f64(p, P.force_lead)
     act = _row(d, lay.d_act, adr)
     act_dot = _row(d, lay.d_act_dot, adr)
     P1 = _f64(act, CylinderAct.P1) + h * _f64(act_dot, CylinderAct.P1)

@@ -112,12 +112,12 @@ class HydraulicArm:
     """
 
     def __init__(self, payload: float = 0.0, params: ArmParams | None = None, timestep: float | None = None,
-                 machine: str | Machine | None = None):
+                 machine: str | Machine | None = None, integrator: str | None = None):
         self.machine = load_machine(machine)
         self.params = self.machine.params() if params is None else params
         if not isinstance(self.params, ArmParams):
             raise ValueError(f"params must be an ArmParams; got {type(self.params).__name__}")
-        self.model = self.machine.build(self.params, payload=payload, timestep=timestep)
+        self.model = self.machine.build(self.params, payload=payload, timestep=timestep, integrator=integrator)
         self.data = mujoco.MjData(self.model)
         self.ids = ModelIds(self.model)
         self.joint_names = self.ids.joint_names

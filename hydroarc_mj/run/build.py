@@ -100,10 +100,10 @@ def run_scenario(scenario: Scenario, compiled: bool | None = None) -> RunResult:
 
 
 def scenario_plant(scenario: Scenario) -> HydraulicArm:
-    """The true machine a scenario describes (payload, parameters, plant step)."""
+    """The true machine a scenario describes (payload, parameters, plant step and integrator)."""
     plant = scenario.plant
     return HydraulicArm(payload=plant.payload, params=scenario.plant_params(), timestep=plant.timestep,
-                        machine=scenario.machine())
+                        machine=scenario.machine(), integrator=plant.integrator)
 
 
 def scenario_controller(scenario: Scenario, name: str | None = None):

@@ -59,7 +59,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from hydroarc_mj.arm.assets import DEFAULT_TIMESTEP, MAX_TIMESTEP
 from hydroarc_mj.arm.machine import DEFAULT_MACHINE, Machine, load_machine, shipped
-from hydroarc_mj.arm.model import MAX_PAYLOAD
+from hydroarc_mj.arm.model import DEFAULT_INTEGRATOR, INTEGRATORS, MAX_PAYLOAD
 from hydroarc_mj.arm.params import ArmParams, field_names
 from hydroarc_mj.control import registry
 from hydroarc_mj.run.motion import ReferenceMotion
@@ -152,6 +152,7 @@ class PlantTable(StrictTable):
     machine: str = DEFAULT_MACHINE   # a shipped machine's name, or the path of a machine's MJCF
     payload: Number = 0.0
     timestep: Number = DEFAULT_TIMESTEP
+    integrator: str = DEFAULT_INTEGRATOR   # hydroarc_mj.arm.model.INTEGRATORS
     params: dict[str, Any] = {}
 
     @field_validator("machine")
@@ -175,6 +176,13 @@ class PlantTable(StrictTable):
     def _timestep(cls, v):
         if not 0.0 < v <= MAX_TIMESTEP:
             raise ScenarioError((), f"must be in (0, {MAX_TIMESTEP:g}] s; got {v:g}")
+        return v
+
+    @field_validator("integrator")
+    @classmethod
+    def _integrator(cls, v):
+        if v not in INTEGRATORS:
+            raise ScenarioError((), f"must be one of {', '.join(INTEGRATORS)}; got {v!r}")
         return v
 
     @field_validator("params")
@@ -372,11 +380,13 @@ class Scenario(StrictTable):
 
     def canonical_json(self) -> str:
         """Everything that decides the run (not its name or description), as canonical JSON. The default
-        machine and an absent disturbance are left out, so that a paper-arm run keeps the id it had before
-        scenarios named machines."""
+        machine, the default integrator and an absent disturbance are left out, so that a paper-arm run keeps the
+        id it had before scenarios named machines and integrators."""
         data = self.model_dump(exclude={"name", "description"})
         if data["plant"]["machine"] == DEFAULT_MACHINE:
             del data["plant"]["machine"]
+        if data["plant"]["integrator"] == DEFAULT_INTEGRATOR:
+            del data["plant"]["integrator"]
         if data["disturbance"]["torque"] is None:
             data["disturbance"]["torque"] = [0.0] * self.machine().n
         return json.dumps(data, sort_keys=True, separators=(",", ":"))

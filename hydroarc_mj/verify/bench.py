@@ -18,6 +18,8 @@ What is timed:
 * each controller on case 1 (``no_load``, the full reference motion): real-time factor = simulated s /
   wall s of the loop (``RunResult.wall_time``), warm, through the compiled loop and through the Python
   loop (``compiled=False``: the fallback, and the loop before the compiled one);
+* the plant's integrators: the plant-only limit and every controller's compiled loop at Euler 0.125 ms and at
+  RK4 1 ms (``plant.integrator``), interleaved, the fastest and the median of the repeats (``--schemes`` alone);
 * each controller's law alone: its compiled step function called on the measurements of its own run,
   in a compiled loop (what the law costs per sample inside the closed loop);
 * the Gymnasium environments (:mod:`hydroarc_mj.verify.env_bench`): a single env's overhead over the
@@ -240,6 +242,79 @@ def closed_loops(controllers, repeats: int) -> dict:
                 runs=runs, duration=float(ref_run.t[-1]))
 
 
+#: the plant settings the scheme section compares: today's default and RK4 at the controller's own rate
+SCHEME_SETTINGS = (("euler", 1.25e-4), ("rk4", 1e-3))
+
+
+def scheme_loops(controllers, repeats: int) -> dict:
+    """Warm RTF of the plant-only limit (the observer's case-1 commands replayed) and of every controller's compiled
+    closed loop, at each of SCHEME_SETTINGS, all interleaved repeat by repeat; the fastest of the repeats (the
+    least disturbed by other work on a shared machine) and the median."""
+    from hydroarc_mj.arm.plant import HydraulicArm
+    from hydroarc_mj.run.build import case_scenario, run_case, run_scenario
+    from hydroarc_mj.run.motion import ReferenceMotion
+    from hydroarc_mj.run.simulate import CONTROL_DT, simulate
+
+    replay_u = run_case(CASE, "observer").u
+    reference = ReferenceMotion()
+    arms = {s: HydraulicArm(payload=0.0, timestep=s[1], integrator=s[0]) for s in SCHEME_SETTINGS}
+    scen = {(s, c): case_scenario(CASE, c).override({"plant.timestep": s[1], "plant.integrator": s[0]})
+            for s in SCHEME_SETTINGS for c in controllers}
+
+    def replay(s):
+        return simulate(arms[s], Replay(replay_u, CONTROL_DT), reference, compiled=True)
+
+    for s in SCHEME_SETTINGS:                     # warm-up: compile and dispatch
+        replay(s)
+        for c in controllers:
+            run_scenario(scen[s, c])
+    rows = {}
+    for _ in range(repeats):
+        for s in SCHEME_SETTINGS:
+            r = replay(s)
+            rows.setdefault((s, "plant"), []).append(r.t[-1] / r.wall_time)
+            for c in controllers:
+                res = run_scenario(scen[s, c])
+                if res.diverged:
+                    raise RuntimeError(f"{c} at {s}: {res.diverged}")
+                rows.setdefault((s, c), []).append(res.t[-1] / res.wall_time)
+    return {k: dict(best=max(v), median=statistics.median(v)) for k, v in rows.items()}
+
+
+def scheme_report(controllers, repeats: int) -> list[str]:
+    """The scheme section's lines: per controller and the plant-only limit, the RTF at each setting, its share of
+    that setting's limit, and the speed-up of the large step."""
+    t = scheme_loops(controllers, repeats)
+    (a, b) = SCHEME_SETTINGS
+    name = lambda s: f"{s[0]} {s[1] * 1e3:g} ms"
+    lines = [f"plant integrators, case {CASE}, warm compiled loops interleaved over {repeats} repeats: fastest "
+             f"(median) RTF; {load_average()}",
+             f"  {'':14s} {name(a):>22s} {'% limit':>8s} {name(b):>22s} {'% limit':>8s} {'speed-up':>9s}"]
+    for c in ("plant", *controllers):
+        ra, rb = t[a, c], t[b, c]
+        la, lb = t[a, "plant"]["best"], t[b, "plant"]["best"]
+        label = "plant-only" if c == "plant" else c
+        lines.append(f"  {label:14s} {ra['best']:10.1f}x ({ra['median']:6.1f}x) {ra['best'] / la:7.0%} "
+                     f"{rb['best']:10.1f}x ({rb['median']:6.1f}x) {rb['best'] / lb:7.0%} "
+                     f"{rb['best'] / ra['best']:8.2f}x")
+    lines.append(f"  RK4 takes 4 force evaluations per step, Euler 1: at 1 ms against 8 Euler steps of 0.125 ms, the "
+                 f"plant does half the evaluations; {load_average()}")
+    return lines
+
+
+SCHEME_BLOCK = "scheme-bench"
+
+
+def write_scheme_docs(root, lines: list[str], repeats: int) -> None:
+    """The integrators' section, with the machine, into the scheme-bench block under ``root``."""
+    import numba
+
+    from hydroarc_mj.reports.docs_tables import write_block
+
+    head = f"MuJoCo {mujoco.__version__}, numba {numba.__version__}, {os.cpu_count()} cores, {repeats} repeats"
+    write_block(root, SCHEME_BLOCK, "```\n" + "\n".join([head, *lines]) + "\n```\n")
+
+
 def law_times(runs: dict, repeats: int) -> dict:
     """Per-sample cost [s] of each controller's compiled law, on the measurements of its own run."""
     from hydroarc_mj.control.controller import Measurement
@@ -402,12 +477,16 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer repeats, 1.5 s peer runs")
     ap.add_argument("--no-empty-cache", action="store_true", help="skip the compiles into an empty numba cache")
     ap.add_argument("--envs", action="store_true", help="only the Gymnasium environments' section")
+    ap.add_argument("--schemes", action="store_true", help="only the plant integrators' section (Euler 0.125 ms "
+                                                           "against RK4 1 ms)")
     ap.add_argument("--docs", type=Path, nargs="?", const=Path("."), default=None, metavar="ROOT",
-                    help="also write the environments' section into README.md and docs/*.md under ROOT (default: "
-                         "here), between their env-bench markers")
+                    help="also write the environments' and the integrators' sections into README.md and docs/*.md "
+                         "under ROOT (default: here), between their env-bench and scheme-bench markers")
     args = ap.parse_args(argv)
     if args.docs is not None:
-        check_block(args.docs, env_bench.DOCS_BLOCK)
+        check_block(args.docs, SCHEME_BLOCK)
+        if not args.schemes:
+            check_block(args.docs, env_bench.DOCS_BLOCK)
     import numba
 
     controllers = registry.names()
@@ -420,6 +499,13 @@ def main(argv=None) -> int:
         print("\n" + "\n".join(env_lines) + "\n\ntargets\n" + "\n".join(env_targets) + f"\n\n{load_average()}")
         if args.docs is not None:
             env_bench.write_docs(args.docs, env_lines, env_targets, repeats)
+        return 0
+
+    if args.schemes:
+        lines = scheme_report(controllers, repeats)
+        print("\n" + "\n".join(lines))
+        if args.docs is not None:
+            write_scheme_docs(args.docs, lines, repeats)
         return 0
 
     s = step_rates(repeats)
@@ -467,6 +553,11 @@ def main(argv=None) -> int:
     print(f"  throughput x{speedup:.2f} (median of the interleaved pairs; best pair x{b['best']:.2f}); the threads' "
           f"CPU time is x{b['cpu_two'] / b['cpu_one']:.2f} the one thread's: on two free cores that is x"
           f"{2 * b['cpu_one'] / b['cpu_two']:.2f}")
+
+    scheme_lines = scheme_report(controllers, repeats)
+    print("\n" + "\n".join(scheme_lines))
+    if args.docs is not None:
+        write_scheme_docs(args.docs, scheme_lines, repeats)
 
     env_lines, env_targets = env_bench.report(repeats)
     print("\n" + "\n".join(env_lines))

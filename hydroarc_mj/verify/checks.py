@@ -1,4 +1,5 @@
-"""The plant's convergence checks as printable tables (``hydroarc crosscheck``, ``hydroarc convergence``)."""
+"""The plant's convergence checks as printable tables (``hydroarc crosscheck``, ``hydroarc convergence``,
+``hydroarc integrators``)."""
 
 from __future__ import annotations
 
@@ -13,13 +14,13 @@ from hydroarc_mj.run.result import ERROR_KEY
 CONVERGENCE_KEYS = (ERROR_KEY, "rms_e")
 
 
-def crosscheck_table(steps) -> str:
+def crosscheck_table(steps, integrator: str = "euler", hold: float | None = None) -> str:
     """How far the MuJoCo plant is from the scipy reference ODE for each plant step (open loop,
     :func:`hydroarc_mj.verify.scipy_peer.crosscheck`), with the ratio to the next step (2 for first order)."""
     from hydroarc_mj.verify.scipy_peer import crosscheck
 
     t0 = time.perf_counter()
-    ref, rows = crosscheck(tuple(steps))
+    ref, rows = crosscheck(tuple(steps), integrator=integrator, hold=hold)
     t_ode = time.perf_counter() - t0 - sum(r.wall_s for r in rows)
     amp = np.max(np.abs(ref.q - ref.q[0]), axis=0)
     lines = [f"reference ODE: DOP853 rtol 1e-10, {ref.nfev} RHS evaluations, {t_ode:.2f} s (incl. model builds)",
@@ -69,3 +70,89 @@ def convergence_table(cases, controllers, steps, jobs: int = 1) -> str:
             lines.append(f"{c:9s} {k:12s} " + "   ".join(cells))
     lines += [f"worst change {a:.3g} -> {b:.3g} s: {100 * w:.1f}%" for (a, b), w in worst.items()]
     return "\n".join(lines)
+
+
+#: the (integrator, plant step) pairs of the integrator table, and the reference its metric changes are taken against
+SCHEMES = (("euler", 1.25e-4), ("euler", 2.5e-4), ("euler", 5e-4), ("euler", 1e-3),
+           ("rk4", 2.5e-4), ("rk4", 5e-4), ("rk4", 1e-3))
+REFERENCE = ("rk4", 1.25e-4)
+TODAY = ("euler", 1.25e-4)
+INTEGRATOR_BLOCK = "integrator-table"
+INTEGRATOR_STUDY_BLOCK = "integrator-study"
+HOLD = 1e-3          # [s] the crosscheck's command held over the controller's sample
+
+
+def _scheme_run(job):
+    from hydroarc_mj.run.build import case_scenario, run_scenario
+
+    case, controller, gains, scheme, h = job
+    sc = case_scenario(case, controller, gains=gains).override({"plant.timestep": h, "plant.integrator": scheme})
+    r = run_scenario(sc)
+    return job, (r.metrics(), r.wall_time, bool(r.diverged))
+
+
+def integrator_table(jobs: int = 1, schemes=SCHEMES) -> tuple[str, str, dict]:
+    """The plant's integrators side by side: per (integrator, step) the open-loop error against the scipy ODE
+    (the command held over 1 ms samples in both, so that it is the integration's error alone) and, over the
+    study (every case, controller and gain set), the largest relative change of a tracking-error metric (max|e|
+    after 0.5 s and RMS e, every joint) against RK4 at 0.125 ms and against Euler at 0.125 ms; the Markdown
+    table, the study's max|e| after 0.5 s run by run at Euler 0.125 ms, RK4 1 ms and RK4 0.125 ms, and the
+    numbers."""
+    from hydroarc_mj.control import registry
+    from hydroarc_mj.run.cases import CASES
+    from hydroarc_mj.run.warmup import warm_up
+    from hydroarc_mj.verify.scipy_peer import crosscheck
+
+    controllers = registry.names()
+    settings = list(dict.fromkeys([TODAY, *schemes, REFERENCE]))
+    cross = {}
+    for scheme in dict.fromkeys(s for s, _ in settings):
+        steps = tuple(h for s, h in settings if s == scheme)
+        _, rows = crosscheck(steps, integrator=scheme, hold=HOLD)
+        cross.update({(scheme, r.timestep): r for r in rows})
+    warm_up(controllers)
+    work = [(c, k, g, s, h) for c in CASES for k in controllers for g in ("tuned", "paper") for s, h in settings]
+    with Executor("serial" if jobs == 1 else "local", workers=jobs) as executor:
+        res = dict(executor.map(_scheme_run, work))
+    runs = {(s, h): {(c, k, g): res[c, k, g, s, h] for c in CASES for k in controllers for g in ("tuned", "paper")}
+            for s, h in settings}
+
+    def change(a, b):
+        """The largest relative change of a metric of setting a against setting b, and where it is."""
+        worst, where = 0.0, ""
+        for key, (m, _, _) in runs[a].items():
+            ref = runs[b][key][0]
+            for name in CONVERGENCE_KEYS:
+                rel = np.abs(np.array(m[name]) / np.array(ref[name]) - 1)
+                j = int(np.argmax(rel))
+                if rel[j] > worst:
+                    worst = float(rel[j])
+                    where = (f"{key[0]}, {key[1]} ({key[2]}), {name} of joint {j}: {1e3 * m[name][j]:.4g} against "
+                             f"{1e3 * ref[name][j]:.4g} mrad")
+        return worst, where
+
+    numbers = {}
+    lines = ["| integrator | step [ms] | q error vs scipy [% of motion] | P error [% of Ps] | study metrics vs RK4 "
+             "0.125 ms | vs Euler 0.125 ms | diverged | wall [s], 30 runs |", "|---|---|---|---|---|---|---|---|"]
+    for s, h in settings:
+        r = cross[s, h]
+        (vs_ref, where_ref), (vs_today, where_today) = change((s, h), REFERENCE), change((s, h), TODAY)
+        wall = sum(w for _, w, _ in runs[s, h].values())
+        diverged = sum(d for _, _, d in runs[s, h].values())
+        numbers[f"{s} {h:g}"] = dict(q_rel=float(np.max(r.q_rel)), P_rel=r.P_rel, vs_reference=vs_ref,
+                                     vs_euler_0125=vs_today, wall_s=wall, diverged=diverged, worst=where_ref,
+                                     worst_vs_euler=where_today)
+        lines.append(f"| {s} | {1e3 * h:g} | {100 * np.max(r.q_rel):.2g} | {100 * r.P_rel:.2g} | "
+                     f"{100 * vs_ref:.1f} % | {100 * vs_today:.1f} % | {diverged} | {wall:.1f} |")
+    lines.append("")
+    for s, h in settings:
+        if (s, h) != REFERENCE:
+            lines.append(f"- {s} {1e3 * h:g} ms, largest change against {REFERENCE[0]} {1e3 * REFERENCE[1]:g} ms: "
+                         f"{numbers[f'{s} {h:g}']['worst']}")
+    study = [f"| case | controller | gains | max\\|e\\| after 0.5 s [mrad], {TODAY[0]} {1e3 * TODAY[1]:g} ms | "
+             f"rk4 1 ms | {REFERENCE[0]} {1e3 * REFERENCE[1]:g} ms |", "|---|---|---|---|---|---|"]
+    fmt = lambda m: " / ".join(f"{1e3 * v:.4g}" for v in m[ERROR_KEY])
+    for (c, k, g) in runs[TODAY]:
+        study.append(f"| {c} | {k} | {g} | {fmt(runs[TODAY][c, k, g][0])} | {fmt(runs['rk4', 1e-3][c, k, g][0])} | "
+                     f"{fmt(runs[REFERENCE][c, k, g][0])} |")
+    return "\n".join(lines) + "\n", "\n".join(study) + "\n", numbers

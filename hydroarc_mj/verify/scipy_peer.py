@@ -390,6 +390,17 @@ def crosscheck_command() -> PiecewiseLinearCommand:
          [-1, 0.5, 2.0], [1, 1.5, 0], [1, -1, -1]])
 
 
+def held_command(command: PiecewiseLinearCommand, dt: float, t_end: float) -> PiecewiseLinearCommand:
+    """``command`` sampled every ``dt`` seconds and held over each sample, as a digital controller applies it: the
+    reference ODE then sees the plant's own command, and the difference measures the integration alone."""
+    times, values = [], []
+    for k in range(int(round(t_end / dt))):
+        u = command(k * dt)
+        times += [k * dt, (k + 1) * dt]
+        values += [u, u]
+    return PiecewiseLinearCommand(times, values)
+
+
 class CrosscheckErrors(NamedTuple):
     timestep: float
     q_rel: np.ndarray    # (3,) max |q_mj - q_ode| / motion amplitude, per joint
@@ -399,8 +410,11 @@ class CrosscheckErrors(NamedTuple):
     spool_rel: float = float("nan")  # max |spool_mj - spool_ode| / u_max (nan: ideal valve)
 
 
-def crosscheck(timesteps=None, params: ArmParams | None = None):
-    """MuJoCo plant vs the ODE, open loop under :func:`crosscheck_command`, for each plant step.
+def crosscheck(timesteps=None, params: ArmParams | None = None, integrator: str = "euler", hold: float | None = None):
+    """MuJoCo plant vs the ODE, open loop under :func:`crosscheck_command`, for each plant step, with the
+    plant's ``integrator`` (:data:`hydroarc_mj.arm.model.INTEGRATORS`). ``hold`` [s]: the command held over
+    samples of that period in both (:func:`held_command`; a multiple of every step); None: the ramps as they are,
+    each plant step holding the command of its start.
 
     Runs with the default cylinder friction (smooth Coulomb law and tendon damping). Returns
     (reference solution, [CrosscheckErrors per step]).
@@ -414,12 +428,14 @@ def crosscheck(timesteps=None, params: ArmParams | None = None):
 
     params = default_params() if params is None else params
     command = crosscheck_command()
+    if hold is not None:
+        command = held_command(command, hold, CROSSCHECK_T_END)
     t_eval = np.arange(0.0, CROSSCHECK_T_END + 0.5 * CROSSCHECK_DT, CROSSCHECK_DT)
     ref = ReferenceArm(params, CROSSCHECK_PAYLOAD).simulate(CROSSCHECK_Q0, command, CROSSCHECK_T_END, t_eval)
     amp = np.max(np.abs(ref.q - ref.q[0]), axis=0)
     rows = []
     for h in timesteps:
-        arm = HydraulicArm(payload=CROSSCHECK_PAYLOAD, params=params, timestep=h)
+        arm = HydraulicArm(payload=CROSSCHECK_PAYLOAD, params=params, timestep=h, integrator=integrator)
         t0 = time.perf_counter()
         mj = plant_open_loop(arm, CROSSCHECK_Q0, command, t_eval)
         wall = time.perf_counter() - t0

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 import pytest
+from closed_valve import energy_run  # tests/ is on sys.path
 from pressure_equations import pressure_rates as pressure_rates_written_out  # tests/ is on sys.path
 
 from hydroarc_mj.arm.hydraulics import chamber_flows, pressure_rates, signed_root
@@ -112,40 +112,11 @@ def test_plant_pressures_follow_eq5_step_by_step(make_arm, params):
 
 
 # ----------------------------------------------------------------------------- closed-valve hydraulic spring
-def _energy_run(arm, params, duration, sample=0.01):
-    """Total energy (J) every ``sample`` s with u = 0: kinetic + gravity (MuJoCo) + both chambers.
-
-    Chamber energy for constant bulk modulus, from the volume: P(V) = P0 - beta ln(V/V0),
-    U = -int_{V0}^{V} P dV' = -P0 (V - V0) + beta (V ln(V/V0) - V + V0).
-    """
-    m, d, ids = arm.model, arm.data, arm.ids
-    m.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
-    q0 = np.array([0.0, 0.0, -1.57])
-    arm.reset(q0)
-    # off equilibrium: chamber pressures 0.5-1 MPa away from those that hold the arm
-    arm.reset(q0, P1=arm.P1 + np.array([1e6, -1e6, 1e6]), P2=arm.P2 + np.array([-0.5e6, 0.5e6, 0.5e6]))
-    b = params.beta_e
-    x0 = arm.x
-    V01, V02 = params.Vh1 + params.A1 * x0, params.Vh2 - params.A2 * x0
-    P01, P02 = arm.P1, arm.P2
-    U = lambda V, V0, P0: -P0 * (V - V0) + b * (V * np.log(V / V0) - V + V0)
-    sub = int(round(sample / arm.timestep))
-    E = []
-    for k in range(int(round(duration / sample)) + 1):
-        if k:
-            arm.step((0.0, 0.0, 0.0), sub)
-        mujoco.mj_forward(m, d)  # energy and tendon lengths of the current state (mj_step leaves them one step old)
-        x = d.ten_length[ids.tendons] - arm.dynamics.chain.L0
-        V1, V2 = params.Vh1 + params.A1 * x, params.Vh2 - params.A2 * x
-        E.append(d.energy[0] + d.energy[1] + U(V1, V01, P01).sum() + U(V2, V02, P02).sum())
-    return np.array(E)
-
-
 def test_closed_valve_energy_does_not_grow(make_arm, frictionless):
     """Frictionless, u = 0, 10 s: the energy error stays within +-0.053 J (measured; 1.2% of the 4.3 J
     oscillation energy, halving with h) and its mean drifts by 0.002 J. Bounds: 0.1 J and 0.01 J."""
     arm = make_arm(payload=10.0, params_=frictionless)
-    E = _energy_run(arm, frictionless, 10.0)
+    E = energy_run(arm, frictionless, 10.0)
     dE = E - E[0]
     assert np.max(np.abs(dE)) < 0.1, np.max(np.abs(dE))
     assert abs(np.mean(dE[-100:])) < 0.01, np.mean(dE[-100:])
@@ -155,6 +126,6 @@ def test_closed_valve_energy_decreases_with_friction(make_arm, params):
     """Default friction: the 4.3 J of oscillation energy is gone within 2 s; no sample rises more than
     0.5 mJ (measured) above the lowest before it. Bounds: 4 J and 5 mJ."""
     arm = make_arm(payload=10.0)
-    E = _energy_run(arm, params, 3.0)
+    E = energy_run(arm, params, 3.0)
     assert E[-1] < E[0] - 4.0
     assert np.max(E - np.minimum.accumulate(E)) < 5e-3

@@ -95,9 +95,9 @@ def stripped_spec() -> mujoco.MjSpec:
     return spec
 
 
-def stripped_model(params=None, payload: float = 0.0, timestep=None) -> mujoco.MjModel:
+def stripped_model(params=None, payload: float = 0.0, timestep=None, integrator=None) -> mujoco.MjModel:
     """``build_model`` on the scene without its visual-class geoms."""
-    return configure_model(compile_spec(stripped_spec()), params, payload, timestep)
+    return configure_model(compile_spec(stripped_spec()), params, payload, timestep, integrator)
 
 
 def test_visual_geoms_have_no_mass_and_no_contact():
@@ -153,7 +153,8 @@ def test_open_loop_run_is_bit_identical_without_visual_geoms(monkeypatch):
 
     with_geoms = run()
     monkeypatch.setattr(machine, "build_model",
-                        lambda params, payload, xml_path, timestep: stripped_model(params, payload, timestep))
+                        lambda params, payload, xml_path, timestep, integrator: stripped_model(params, payload,
+                                                                                             timestep, integrator))
     without = run()
     assert np.ptp(with_geoms[:, :3], axis=0).min() > 0.01, "the valves must move every joint"
     np.testing.assert_array_equal(with_geoms, without)

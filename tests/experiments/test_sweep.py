@@ -67,7 +67,8 @@ def write(folder: Path, text: str, name: str = "sweep.toml") -> Path:
 BAD = [
     ('grids = {}\n', 'grids: unknown key; allowed here'),
     ('controllers = ["pid"]\n[grid]\n"plant.paylod" = [1.0]\n',
-     'grid."plant.paylod" = 1.0: plant.paylod: unknown key; allowed here: machine, payload, timestep, params'),
+     'grid."plant.paylod" = 1.0: plant.paylod: unknown key; allowed here: machine, payload, timestep, integrator, '
+     'params'),
     ('controllers = ["pid"]\n[grid]\n"plant.payload" = [0, -5]\n',
      'grid."plant.payload" = -5: plant.payload: must be in [0, 100000] kg; got -5'),
     ('controllers = ["pid"]\n[grid]\n"plant.payload" = []\n', 'grid."plant.payload": must have at least one value'),

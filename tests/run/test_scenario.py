@@ -32,7 +32,8 @@ def write(tmp_path, text, name="s.toml"):
 # ----------------------------------------------------------------------------- bad input
 BAD = [
     # (file body, key path and message the one line must hold)
-    ("[plant]\npaylod = 1.0\n", "plant.paylod: unknown key; allowed here: machine, payload, timestep, params"),
+    ("[plant]\npaylod = 1.0\n",
+     "plant.paylod: unknown key; allowed here: machine, payload, timestep, integrator, params"),
     ("[plant]\nparams = { bogus = 1 }\n", "plant.params.bogus: unknown parameter; the ArmParams fields are ['A1'"),
     ("[plant]\npayload = \"heavy\"\n", 'plant.payload: must be a number; got "heavy"'),
     ("[plant]\npayload = true\n", "plant.payload: must be a number; got true"),

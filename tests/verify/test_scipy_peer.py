@@ -12,6 +12,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from plant_effects import EFFECTS  # tests/ is on sys.path
 
 from hydroarc_mj.arm.model import ModelIds, build_model
 from hydroarc_mj.run.simulate import PLANT_DT
@@ -147,10 +148,6 @@ def test_joint_torque_and_callable_command(params, make_arm):
     assert np.all((err[0] / err[1] > 1.8) & (err[0] / err[1] < 2.2)), err[0] / err[1]
 
 
-# every optional plant effect on: a 40 Hz second-order spool, 1 ms delay, deadband, 5x typical leakage,
-# 1 % air, a relief valve at 6 MPa (the crosscheck run reaches 6.01 MPa)
-EFFECTS = dict(valve_bandwidth_hz=40.0, valve_delay=1e-3, valve_deadband=0.1, leakage_internal=1.25e-12,
-               leakage_external=5e-14, air_fraction=0.01, relief_pressure=6.0e6, relief_gain=1e-9)
 
 
 @pytest.fixture(scope="module")
