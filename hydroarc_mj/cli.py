@@ -354,6 +354,7 @@ def _sweep(args) -> int:
 # ------------------------------------------------------------------------------------------- checks
 def _add_checks(sub) -> None:
     from hydroarc_mj.arm.assets import DEFAULT_TIMESTEP
+    from hydroarc_mj.run.cases import case_machines
 
     p = sub.add_parser("crosscheck", help="the MuJoCo plant against the scipy reference ODE, shrinking steps",
                        description="Open loop under the cross-check valve commands, 20 kg payload, 2 s, friction "
@@ -372,7 +373,10 @@ def _add_checks(sub) -> None:
                                    "(command held over 1 ms) and the largest change of any study metric (every "
                                    "case, controller and gain set) against RK4 and Euler at 0.125 ms.")
     p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, help="worker processes")
-    _add_docs_option(p, "the tables", "integrator-table and integrator-study")
+    p.add_argument("--machine", default="arm", choices=case_machines(),
+                   help="a shipped machine whose cases are run (default: arm; the scipy columns are the arm's)")
+    _add_docs_option(p, "the tables", "integrator-table and integrator-study (prefixed by the machine but for the "
+                                      "arm)")
     p.set_defaults(func=_integrators)
     p = sub.add_parser("convergence", help="how the study's metrics change when the plant step is halved",
                        description="Runs every case and controller at each plant step and prints the largest "
@@ -394,19 +398,20 @@ def _crosscheck(args) -> int:
 
 def _integrators(args) -> int:
     from hydroarc_mj.reports.docs_tables import check_block, write_block
-    from hydroarc_mj.verify.checks import INTEGRATOR_BLOCK, INTEGRATOR_STUDY_BLOCK, integrator_table
+    from hydroarc_mj.verify.checks import integrator_blocks, integrator_table
 
+    blocks = integrator_blocks(args.machine)
     try:
         if args.docs is not None:
-            check_block(args.docs, INTEGRATOR_BLOCK)
-            check_block(args.docs, INTEGRATOR_STUDY_BLOCK)
+            for block in blocks:
+                check_block(args.docs, block)
     except ValueError as exc:
         print(f"hydroarc integrators: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    table, study, _ = integrator_table(args.jobs)
+    table, study, _ = integrator_table(args.jobs, machine=args.machine)
     print(table + "\n" + study)
     if args.docs is not None:
-        for block, text in ((INTEGRATOR_BLOCK, table), (INTEGRATOR_STUDY_BLOCK, study)):
+        for block, text in zip(blocks, (table, study)):
             for path in write_block(args.docs, block, text):
                 print(f"wrote {block} into {path}", file=sys.stderr)
     return EXIT_OK

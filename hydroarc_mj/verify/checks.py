@@ -84,14 +84,24 @@ HOLD = 1e-3          # [s] the crosscheck's command held over the controller's s
 
 def _scheme_run(job):
     from hydroarc_mj.run.build import case_scenario, run_scenario
+    from hydroarc_mj.run.cases import get_case
 
-    case, controller, gains, scheme, h = job
-    sc = case_scenario(case, controller, gains=gains).override({"plant.timestep": h, "plant.integrator": scheme})
+    case, controller, gains, scheme, h, machine = job
+    sc = case_scenario(get_case(case, machine), controller, gains=gains).override(
+        {"plant.timestep": h, "plant.integrator": scheme})
     r = run_scenario(sc)
     return job, (r.metrics(), r.wall_time, bool(r.diverged))
 
 
-def integrator_table(jobs: int = 1, schemes=SCHEMES) -> tuple[str, str, dict]:
+def integrator_blocks(machine: str) -> tuple[str, str]:
+    """The documentation blocks of a machine's integrator tables (the paper arm's, or prefixed by the machine)."""
+    from hydroarc_mj.run.cases import PAPER_MACHINE
+
+    prefix = "" if machine == PAPER_MACHINE else f"{machine}-"
+    return prefix + INTEGRATOR_BLOCK, prefix + INTEGRATOR_STUDY_BLOCK
+
+
+def integrator_table(jobs: int = 1, schemes=SCHEMES, machine: str = "arm") -> tuple[str, str, dict]:
     """The plant's integrators side by side: per (integrator, step) the open-loop error against the scipy ODE
     (the command held over 1 ms samples in both, so that it is the integration's error alone) and, over the
     study (every case, controller and gain set), the largest relative change of a tracking-error metric (max|e|
@@ -99,23 +109,27 @@ def integrator_table(jobs: int = 1, schemes=SCHEMES) -> tuple[str, str, dict]:
     table, the study's max|e| after 0.5 s run by run at Euler 0.125 ms, RK4 1 ms and RK4 0.125 ms, and the
     numbers."""
     from hydroarc_mj.control import registry
-    from hydroarc_mj.run.cases import CASES
+    from hydroarc_mj.run.cases import PAPER_MACHINE, machine_cases
     from hydroarc_mj.run.warmup import warm_up
     from hydroarc_mj.verify.scipy_peer import crosscheck
 
     controllers = registry.names()
+    cases = machine_cases(machine)
     settings = list(dict.fromkeys([TODAY, *schemes, REFERENCE]))
     cross = {}
-    for scheme in dict.fromkeys(s for s, _ in settings):
-        steps = tuple(h for s, h in settings if s == scheme)
-        _, rows = crosscheck(steps, integrator=scheme, hold=HOLD)
-        cross.update({(scheme, r.timestep): r for r in rows})
+    if machine == PAPER_MACHINE:     # the scipy peer is the paper arm's
+        for scheme in dict.fromkeys(s for s, _ in settings):
+            steps = tuple(h for s, h in settings if s == scheme)
+            _, rows = crosscheck(steps, integrator=scheme, hold=HOLD)
+            cross.update({(scheme, r.timestep): r for r in rows})
     warm_up(controllers)
-    work = [(c, k, g, s, h) for c in CASES for k in controllers for g in ("tuned", "paper") for s, h in settings]
+    # the study's gain sets as the study resolves them (a controller without a tuned set on a machine runs its own)
+    keys = list(dict.fromkeys((c, k, registry.resolve_gain_set(k, None if g == "tuned" else g, machine)[0])
+                              for c in cases for k in controllers for g in ("tuned", "paper")))
+    work = [(*key, s, h, machine) for key in keys for s, h in settings]
     with Executor("serial" if jobs == 1 else "local", workers=jobs) as executor:
         res = dict(executor.map(_scheme_run, work))
-    runs = {(s, h): {(c, k, g): res[c, k, g, s, h] for c in CASES for k in controllers for g in ("tuned", "paper")}
-            for s, h in settings}
+    runs = {(s, h): {key: res[(*key, s, h, machine)] for key in keys} for s, h in settings}
 
     def change(a, b):
         """The largest relative change of a metric of setting a against setting b, and where it is."""
@@ -132,18 +146,22 @@ def integrator_table(jobs: int = 1, schemes=SCHEMES) -> tuple[str, str, dict]:
         return worst, where
 
     numbers = {}
+    n_runs = len(runs[TODAY])
     lines = ["| integrator | step [ms] | q error vs scipy [% of motion] | P error [% of Ps] | study metrics vs RK4 "
-             "0.125 ms | vs Euler 0.125 ms | diverged | wall [s], 30 runs |", "|---|---|---|---|---|---|---|---|"]
+             f"0.125 ms | vs Euler 0.125 ms | diverged | wall [s], {n_runs} runs |",
+             "|---|---|---|---|---|---|---|---|"]
     for s, h in settings:
-        r = cross[s, h]
+        r = cross.get((s, h))
         (vs_ref, where_ref), (vs_today, where_today) = change((s, h), REFERENCE), change((s, h), TODAY)
         wall = sum(w for _, w, _ in runs[s, h].values())
         diverged = sum(d for _, _, d in runs[s, h].values())
-        numbers[f"{s} {h:g}"] = dict(q_rel=float(np.max(r.q_rel)), P_rel=r.P_rel, vs_reference=vs_ref,
+        numbers[f"{s} {h:g}"] = dict(q_rel=None if r is None else float(np.max(r.q_rel)),
+                                     P_rel=None if r is None else r.P_rel, vs_reference=vs_ref,
                                      vs_euler_0125=vs_today, wall_s=wall, diverged=diverged, worst=where_ref,
                                      worst_vs_euler=where_today)
-        lines.append(f"| {s} | {1e3 * h:g} | {100 * np.max(r.q_rel):.2g} | {100 * r.P_rel:.2g} | "
-                     f"{100 * vs_ref:.1f} % | {100 * vs_today:.1f} % | {diverged} | {wall:.1f} |")
+        q_cell, P_cell = ("n/a", "n/a") if r is None else (f"{100 * np.max(r.q_rel):.2g}", f"{100 * r.P_rel:.2g}")
+        lines.append(f"| {s} | {1e3 * h:g} | {q_cell} | {P_cell} | {100 * vs_ref:.1f} % | {100 * vs_today:.1f} % | "
+                     f"{diverged} | {wall:.1f} |")
     lines.append("")
     for s, h in settings:
         if (s, h) != REFERENCE:

@@ -80,3 +80,13 @@ def test_what_rk4_refuses(params):
         get_case("no_load").override({"plant.integrator": "implicit"})
     arm = HydraulicArm(timestep=1e-3, integrator="rk4")
     assert arm.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+
+
+def test_the_integrators_command_names_a_missing_docs_block_before_running(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "docs").mkdir()
+    proc = subprocess.run([sys.executable, "-m", "hydroarc_mj.cli", "integrators", "--machine", "excavator",
+                           "--docs", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "excavator-integrator-table" in proc.stderr, proc.stderr
