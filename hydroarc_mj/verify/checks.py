@@ -132,36 +132,42 @@ def integrator_table(jobs: int = 1, schemes=SCHEMES, machine: str = "arm") -> tu
     runs = {(s, h): {key: res[(*key, s, h, machine)] for key in keys} for s, h in settings}
 
     def change(a, b):
-        """The largest relative change of a metric of setting a against setting b, and where it is."""
-        worst, where = 0.0, ""
+        """The largest relative change of a metric of setting a against setting b, where it is, and the median
+        over the runs of each run's largest change."""
+        worst, where, per_run = 0.0, "", []
         for key, (m, _, _) in runs[a].items():
             ref = runs[b][key][0]
+            run_worst = 0.0
             for name in CONVERGENCE_KEYS:
                 rel = np.abs(np.array(m[name]) / np.array(ref[name]) - 1)
                 j = int(np.argmax(rel))
+                run_worst = max(run_worst, float(rel[j]))
                 if rel[j] > worst:
                     worst = float(rel[j])
                     where = (f"{key[0]}, {key[1]} ({key[2]}), {name} of joint {j}: {1e3 * m[name][j]:.4g} against "
                              f"{1e3 * ref[name][j]:.4g} mrad")
-        return worst, where
+            per_run.append(run_worst)
+        return worst, where, float(np.median(per_run))
 
     numbers = {}
     n_runs = len(runs[TODAY])
     lines = ["| integrator | step [ms] | q error vs scipy [% of motion] | P error [% of Ps] | study metrics vs RK4 "
-             f"0.125 ms | vs Euler 0.125 ms | diverged | wall [s], {n_runs} runs |",
+             f"0.125 ms: largest (median run) | vs Euler 0.125 ms | diverged | wall [s], {n_runs} runs |",
              "|---|---|---|---|---|---|---|---|"]
     for s, h in settings:
         r = cross.get((s, h))
-        (vs_ref, where_ref), (vs_today, where_today) = change((s, h), REFERENCE), change((s, h), TODAY)
+        (vs_ref, where_ref, med_ref), (vs_today, where_today, med_today) = change((s, h), REFERENCE), \
+            change((s, h), TODAY)
         wall = sum(w for _, w, _ in runs[s, h].values())
         diverged = sum(d for _, _, d in runs[s, h].values())
         numbers[f"{s} {h:g}"] = dict(q_rel=None if r is None else float(np.max(r.q_rel)),
                                      P_rel=None if r is None else r.P_rel, vs_reference=vs_ref,
-                                     vs_euler_0125=vs_today, wall_s=wall, diverged=diverged, worst=where_ref,
+                                     vs_euler_0125=vs_today, median_vs_reference=med_ref,
+                                     median_vs_euler_0125=med_today, wall_s=wall, diverged=diverged, worst=where_ref,
                                      worst_vs_euler=where_today)
         q_cell, P_cell = ("n/a", "n/a") if r is None else (f"{100 * np.max(r.q_rel):.2g}", f"{100 * r.P_rel:.2g}")
-        lines.append(f"| {s} | {1e3 * h:g} | {q_cell} | {P_cell} | {100 * vs_ref:.1f} % | {100 * vs_today:.1f} % | "
-                     f"{diverged} | {wall:.1f} |")
+        lines.append(f"| {s} | {1e3 * h:g} | {q_cell} | {P_cell} | {100 * vs_ref:.1f} % ({100 * med_ref:.2g} %) | "
+                     f"{100 * vs_today:.1f} % ({100 * med_today:.2g} %) | {diverged} | {wall:.1f} |")
     lines.append("")
     for s, h in settings:
         if (s, h) != REFERENCE:
