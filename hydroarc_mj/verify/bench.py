@@ -56,7 +56,7 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
-from numba import njit
+from numba import cfunc, njit, types
 
 from hydroarc_mj.control import registry
 from hydroarc_mj.control.controller import Controller, Kernel, no_theta
@@ -149,7 +149,17 @@ def _time_law(step, args, state, Q, QD, PP1, PP2, REF, reps):
 
 
 # ----------------------------------------------------------------------------- plant step
+@cfunc(types.float64(types.voidptr, types.voidptr, types.intc), nopython=True, cache=True)
+def empty_callback(m, d, i):
+    """An act_dyn / act_bias that does nothing: what calling a native callback costs MuJoCo."""
+    return 0.0
+
+
 def step_rates(repeats: int) -> dict:
+    """Per plant step [s], the fastest of ``repeats`` interleaved batches (the least disturbed on a shared
+    machine): the arm held by its hydraulics (callbacks installed, valves closed), with the bindings' stage
+    timer and without; the bare step (no callbacks, gravity off so that it rests: no constraint active either);
+    the bare step with callbacks that return at once (the cost of the calls alone)."""
     from hydroarc_mj.arm import callbacks
     from hydroarc_mj.arm.model import build_model
     from hydroarc_mj.arm.native import timers_off
@@ -158,41 +168,45 @@ def step_rates(repeats: int) -> dict:
     out = {}
     arm = HydraulicArm(payload=0.0)
     m, d = arm.model, arm.data
-
-    def batch():
-        arm.reset()
-        mujoco.mj_step(m, d, BATCH)
-
-    callbacks.install()
-    batch()  # warm-up
-    rows = {}
-    for _ in range(repeats):
-        for timers in (True, False):
-            if timers:
-                t = median_time(batch, 1)
-            else:
-                with timers_off():
-                    t = median_time(batch, 1)
-            rows.setdefault(("hydraulic", timers), []).append(t / BATCH)
-    out["held_arm_max_qd"] = float(np.max(np.abs(arm.qd)))
-
     bare = build_model(payload=0.0)
     bare.opt.gravity[:] = 0.0
     bd = mujoco.MjData(bare)
     q0 = arm.data.qpos.copy()
+
+    def batch():
+        arm.reset()
+        mujoco.mj_step(m, d, BATCH)
 
     def bare_batch():
         mujoco.mj_resetData(bare, bd)
         bd.qpos[:] = q0
         mujoco.mj_step(bare, bd, BATCH)
 
-    with callbacks.suspended():
-        bare_batch()
-        for _ in range(repeats):
-            rows.setdefault(("bare", True), []).append(median_time(bare_batch, 1) / BATCH)
-            with timers_off():
-                rows.setdefault(("bare", False), []).append(median_time(bare_batch, 1) / BATCH)
-    out.update({f"{k}_{'timers' if t else 'no_timers'}": statistics.median(v) for (k, t), v in rows.items()})
+    def timed(fn, timers):
+        if timers:
+            return median_time(fn, 1) / BATCH
+        with timers_off():
+            return median_time(fn, 1) / BATCH
+
+    callbacks.install()
+    batch()  # warm-up
+    rows = {}
+    for _ in range(repeats):
+        callbacks.install()
+        for timers in (True, False):
+            rows.setdefault(("hydraulic", timers), []).append(timed(batch, timers))
+        with callbacks.suspended():
+            for timers in (True, False):
+                rows.setdefault(("bare", timers), []).append(timed(bare_batch, timers))
+            mujoco.set_mjcb_act_dyn(empty_callback.ctypes)
+            mujoco.set_mjcb_act_bias(empty_callback.ctypes)
+            try:
+                rows.setdefault(("empty", False), []).append(timed(bare_batch, False))
+            finally:
+                mujoco.set_mjcb_act_dyn(None)
+                mujoco.set_mjcb_act_bias(None)
+    out["held_arm_max_qd"] = float(np.max(np.abs(arm.qd)))
+    out.update({f"{k}_{'timers' if t else 'no_timers'}": min(v) for (k, t), v in rows.items()})
     out["timestep"] = float(m.opt.timestep)
     return out
 
@@ -511,10 +525,14 @@ def main(argv=None) -> int:
     s = step_rates(repeats)
     us = lambda x: f"{x * 1e6:6.2f} us"
     h = s["timestep"]
-    print(f"\nplant step (h = {h * 1e3:g} ms, mj_step(m, d, {BATCH})): with the bindings' stage timer / without")
+    print(f"\nplant step (h = {h * 1e3:g} ms, mj_step(m, d, {BATCH})), fastest of {repeats} interleaved batches: "
+          "with the bindings' stage timer / without")
     print(f"  bare mj_step, no callbacks        {us(s['bare_timers'])} / {us(s['bare_no_timers'])}")
+    print(f"  bare mj_step + callbacks that return at once       {us(s['empty_no_timers'])} (without the timer)")
     print(f"  mj_step + hydraulic callbacks     {us(s['hydraulic_timers'])} / {us(s['hydraulic_no_timers'])}"
-          f"   (callbacks x{s['hydraulic_no_timers'] / s['bare_no_timers']:.2f} the bare step)")
+          f"   (callbacks x{s['hydraulic_no_timers'] / s['bare_no_timers']:.2f} the bare step: "
+          f"{1e6 * (s['empty_no_timers'] - s['bare_no_timers']):.2f} us the calls, "
+          f"{1e6 * (s['hydraulic_no_timers'] - s['empty_no_timers']):.2f} us the hydraulics they compute)")
     n_sub = int(round(1e-3 / h))
     print(f"  {n_sub} steps per 1 ms sample: {n_sub * s['hydraulic_timers'] * 1e6:.1f} us with the timer, "
           f"{n_sub * s['hydraulic_no_timers'] * 1e6:.1f} us without: a plant-only ceiling of "
