@@ -47,7 +47,13 @@ import numpy as np
 from numba import njit
 
 from hydroarc_mj.arm import hydraulics
-from hydroarc_mj.arm.dynamics import ArmDynamics, cylinder_geometry, mass_gravity_terms, mass_matrix_derivatives
+from hydroarc_mj.arm.dynamics import (
+    ArmDynamics,
+    christoffel_matrix,
+    cylinder_geometry,
+    mass_gravity_terms,
+    mass_matrix_derivatives,
+)
 from hydroarc_mj.arm.model import ModelIds, stroke_ends
 
 WINDOWS_S = (0.025, 0.05, 0.1, 0.2, 0.4)   # [s] the Savitzky-Golay windows tried
@@ -192,18 +198,32 @@ class Geometry(NamedTuple):
 
 
 def geometry(chain, q: np.ndarray) -> Geometry:
-    """The :class:`Geometry` of every sample of q."""
-    rows = [(cylinder_geometry(chain, qk), mass_gravity_terms(chain, qk), mass_matrix_derivatives(chain, qk))
-            for qk in np.ascontiguousarray(q, float)]
-    return Geometry(*(np.array([r[a][b] for r in rows]) for a, b in
-                      ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (2, 1), (1, 2), (1, 3))))
+    """The :class:`Geometry` of every sample of q (the model's own functions, sample by sample)."""
+    x, J, Mc, ML, dMc, dML, Gc, GL = ([] for _ in range(8))
+    for qk in np.ascontiguousarray(q, float):
+        xk, Jk = cylinder_geometry(chain, qk)
+        Mck, MLk, Gck, GLk = mass_gravity_terms(chain, qk)
+        dMck, dMLk = mass_matrix_derivatives(chain, qk)
+        for lst, v in zip((x, J, Mc, ML, dMc, dML, Gc, GL), (xk, Jk, Mck, MLk, dMck, dMLk, Gck, GLk)):
+            lst.append(v)
+    return Geometry(*(np.array(v) for v in (x, J, Mc, ML, dMc, dML, Gc, GL)))
 
 
+@njit(cache=True)
 def coriolis(dM: np.ndarray, qd: np.ndarray) -> np.ndarray:
-    """C(q, qd) qd per sample from dM/dq (dynamics.christoffel_matrix, vectorised over samples)."""
-    C = 0.5 * (np.einsum("skij,sk->sij", dM, qd) + np.einsum("sjik,sk->sij", dM, qd)
-               - np.einsum("sijk,sk->sij", dM, qd))
-    return np.einsum("sij,sj->si", C, qd)
+    """C(q, qd) qd per sample from dM/dq (:func:`hydroarc_mj.arm.dynamics.christoffel_matrix`, sample by
+    sample)."""
+    out = np.empty_like(qd)
+    n = qd.shape[1]
+    for k in range(qd.shape[0]):
+        v = qd[k].copy()
+        C = christoffel_matrix(dM[k], v)
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += C[i, j] * v[j]
+            out[k, i] = s
+    return out
 
 
 def estimate(log, machine, params, payload: float, viscous, plist, n_sub: int, h: float) -> EquationFit:
