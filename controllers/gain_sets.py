@@ -1,9 +1,11 @@
 """The committed gain sets of the built-in controllers: ``controllers/tuned_gains.toml`` for the paper arm
-(machine "arm"), ``controllers/tuned_gains.<machine>.toml`` for any other machine.
+(machine "arm"), ``controllers/tuned_gains.<machine>.toml`` for any other machine, and likewise
+``tuned_valve_gains[.<machine>].toml``.
 
 "paper" is each controller's constructor defaults; "tuned" is what ``hydroarc tune`` found for it on that
-machine (the file records the command, trial budget, seed and objective beside the gains). A controller
-without an entry in its machine's file, or a machine without a file, has the "paper" set only.
+machine (the file records the command, trial budget, seed and objective beside the gains); "tuned_valve" is the
+same protocol with a real valve in the training plant (the record names the plant parameters it trained on). A
+controller without an entry in a set's file, or a machine without the file, does not have that set.
 """
 
 from __future__ import annotations
@@ -13,22 +15,29 @@ import re
 import tomllib
 from importlib import resources
 
+from hydroarc_mj.control.registry import GAIN_SETS
+
+#: the committed gain sets beyond "paper" (the names a run can take: GAIN_SETS), and the stem of each one's file
+TUNED_SETS = {g: f"{g}_gains" for g in GAIN_SETS if g != "paper"}
 TUNED_FILE = "tuned_gains.toml"
 DEFAULT_MACHINE = "arm"   # the paper arm, whose file is TUNED_FILE
 MACHINE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")   # a shipped machine's name (a user's is its MJCF's path)
 
 
-def tuned_file(machine: str = DEFAULT_MACHINE) -> str:
-    """The file name of a machine's tuned gains: TUNED_FILE for the paper arm, tuned_gains.<machine>.toml else."""
+def tuned_file(machine: str = DEFAULT_MACHINE, gain_set: str = "tuned") -> str:
+    """The file name of a machine's gain set: <stem>.toml for the paper arm, <stem>.<machine>.toml else."""
     if not isinstance(machine, str) or not MACHINE_NAME.fullmatch(machine):
         raise ValueError(f"a machine name must be letters, digits, '_', '-' or '.'; got {machine!r}")
-    return TUNED_FILE if machine == DEFAULT_MACHINE else f"tuned_gains.{machine}.toml"
+    if gain_set not in TUNED_SETS:
+        raise ValueError(f"a committed gain set is one of {list(TUNED_SETS)}; got {gain_set!r}")
+    stem = TUNED_SETS[gain_set]
+    return f"{stem}.toml" if machine == DEFAULT_MACHINE else f"{stem}.{machine}.toml"
 
 
-def tuned_records(machine: str = DEFAULT_MACHINE) -> dict:
-    """Every controller's tuning record of the machine's file, by registry name (empty if the file is absent;
-    read once per process)."""
-    return _records(tuned_file(machine))
+def tuned_records(machine: str = DEFAULT_MACHINE, gain_set: str = "tuned") -> dict:
+    """Every controller's tuning record of the machine's file of ``gain_set``, by registry name (empty if the
+    file is absent; read once per process)."""
+    return _records(tuned_file(machine, gain_set))
 
 
 @functools.cache
@@ -45,15 +54,16 @@ def _records(name: str) -> dict:
 
 
 def committed_gain_sets(name: str, machine: str = DEFAULT_MACHINE) -> dict[str, dict]:
-    """{"paper": {}, "tuned": options} for controller ``name`` on ``machine`` ("tuned" only where the
-    machine's file has it). A machine named by its MJCF's path (a user's own, even one whose file is called
-    like a shipped one) has the "paper" set only."""
+    """{"paper": {}, "tuned": options, "tuned_valve": options} for controller ``name`` on ``machine`` (each
+    tuned set only where the machine's file of it has the controller). A machine named by its MJCF's path (a
+    user's own, even one whose file is called like a shipped one) has the "paper" set only."""
     sets = {"paper": {}}
     if not MACHINE_NAME.fullmatch(machine):
         return sets
-    record = tuned_records(machine).get(name)
-    if record is not None:
-        sets["tuned"] = dict(record["gains"])
+    for gain_set in TUNED_SETS:
+        record = tuned_records(machine, gain_set).get(name)
+        if record is not None:
+            sets[gain_set] = dict(record["gains"])
     return sets
 
 

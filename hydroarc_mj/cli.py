@@ -542,11 +542,31 @@ def _add_tune(sub) -> None:
     p.add_argument("--machine", default="arm", metavar="NAME",
                    help="a shipped machine whose no_load, load and noise cases are the training scenarios "
                         "(default: arm, the paper's)")
+    p.add_argument("--plant", nargs="+", default=[], metavar="FIELD=VALUE",
+                   help="ArmParams fields of the training plant beyond its cases' (a TOML value each), e.g. "
+                        "valve_bandwidth_hz=80 valve_damping=0.7: the 'tuned_valve' set is tuned so")
     _add_cluster_options(p)
     p.add_argument("--update", type=Path, default=None,
                    help="also merge the record into this gain file (controllers/tuned_gains.toml for the arm, "
-                        "controllers/tuned_gains.<machine>.toml for another machine)")
+                        "controllers/tuned_gains.<machine>.toml for another machine, "
+                        "controllers/tuned_valve_gains[.<machine>].toml for the tuned_valve set)")
     p.set_defaults(func=_tune)
+
+
+def plant_fields(items) -> dict:
+    """``["valve_bandwidth_hz=80", ...]`` as {field: value} (TOML values), or a ValueError naming the item."""
+    import tomllib
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--plant {item!r}: expected FIELD=VALUE")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            raise ValueError(f"--plant {item!r}: {value!r} is not a TOML value (a number or a list)") from None
+    return out
 
 
 def _tune(args) -> int:
@@ -554,10 +574,12 @@ def _tune(args) -> int:
     from hydroarc_mj.experiments.tuning import TuningError, merge_record, search_space, tune
 
     try:
-        from hydroarc_mj.experiments.tuning import training_cases
+        from hydroarc_mj.experiments.tuning import paper_options, training_cases, training_scenarios
 
         training_cases(args.machine)
-        search_space(args.controller, args.machine)
+        space = search_space(args.controller, args.machine)
+        plant = plant_fields(args.plant)
+        training_scenarios(args.controller, paper_options(args.controller, space, args.machine), args.machine, plant)
     except (TuningError, ValueError) as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -567,7 +589,7 @@ def _tune(args) -> int:
     try:
         with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
             report = tune(args.controller, args.trials, args.out, args.seed, executor, command=command,
-                          machine=args.machine)
+                          machine=args.machine, plant=plant)
     except ExecutorError as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
@@ -668,6 +690,40 @@ def _train_residual(args) -> int:
     return EXIT_OK
 
 
+# ------------------------------------------------------------------------------------------- valves
+def _add_valves(sub) -> None:
+    p = sub.add_parser("valves", help="every controller with a real valve in the plant: tuned against tuned_valve",
+                       description="Case 1 with a second-order spool in the plant (the designs take the valve as "
+                                   "ideal): every controller with its 'tuned' and 'tuned_valve' gains, the valve "
+                                   "ideal and at 300, 150, 80 Hz; held-out valve plants; max|e| after 0.5 s against "
+                                   "the bandwidth (hydroarc_mj.experiments.valves). Writes DIR/valves.md, "
+                                   "valves.json, valve_bandwidth.png.")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    _add_cluster_options(p)
+    _add_docs_option(p, "the tables (and the figure into docs/)", "valve-table and valve-heldout")
+    p.set_defaults(func=_valves)
+
+
+def _valves(args) -> int:
+    from hydroarc_mj.experiments.executor import Executor, ExecutorError
+    from hydroarc_mj.experiments.valves import run_valves
+
+    if _out_is_a_file("valves", args.out):
+        return EXIT_BAD_INPUT
+    try:
+        with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
+            run_valves(args.out, executor, args.docs)
+    except ValueError as exc:
+        print(f"hydroarc valves: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ExecutorError as exc:
+        print(f"hydroarc valves: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    print((args.out / "valves.md").read_text())
+    print(f"wrote {args.out}/valves.md, valves.json, valve_bandwidth.png", file=sys.stderr)
+    return EXIT_OK
+
+
 # ------------------------------------------------------------------------------------------- identify
 def _add_identify(sub) -> None:
     p = sub.add_parser("identify", help="fit a machine's parameters to a log (equation error, then output error "
@@ -757,6 +813,7 @@ def parser() -> argparse.ArgumentParser:
     _add_check_machine(sub)
     _add_train_residual(sub)
     _add_identify(sub)
+    _add_valves(sub)
     _add_pictures(sub)
     return p
 

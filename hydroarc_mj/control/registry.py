@@ -21,7 +21,7 @@ if TYPE_CHECKING:   # the contract (and with it MuJoCo and numba) is imported wh
     from hydroarc_mj.control.controller import Controller, NominalModel
 
 ENTRY_POINT_GROUP = "hydroarc.controllers"
-GAIN_SETS = ("paper", "tuned")   # the gain sets a run can name; None picks "tuned" where a controller has it
+GAIN_SETS = ("paper", "tuned", "tuned_valve")   # the gain sets a run can name; None picks "tuned" where it has it
 DISTRIBUTION = "hydroarc"   # the package whose own entry points are the built-in controllers
 
 _runtime: dict = {}

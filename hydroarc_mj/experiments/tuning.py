@@ -22,8 +22,10 @@ is not told).
 
 What a tuning writes: ``DIR/history.csv`` (every trial: objective, constraints, gains),
 ``DIR/history.png`` (best feasible objective against trial), ``DIR/<name>.toml`` (the record to
-commit: command, budget, seed, objective, constraints, gains; ``--update FILE`` merges it into a gain
-file such as ``controllers/tuned_gains.toml``).
+commit: command, budget, seed, objective, constraints, gains, and the ``plant`` fields it trained with where
+``--plant`` gave any; ``--update FILE`` merges it into a gain file such as ``controllers/tuned_gains.toml``, or
+``controllers/tuned_valve_gains.toml`` for the "tuned_valve" set, tuned with ``--plant valve_bandwidth_hz=80
+valve_damping=0.7``).
 """
 
 from __future__ import annotations
@@ -133,6 +135,11 @@ def default_params_of(name: str, space: dict[str, Gain], machine: str = PAPER_MA
     return {key: float(np.clip(defaults[opt][i], lo, hi)) for opt, i, key, lo, hi in _entries(space) if lo != hi}
 
 
+def paper_options(name: str, space: dict[str, Gain], machine: str = PAPER_MACHINE) -> dict:
+    """The controller's options at its first trial (the paper gains clipped into the ranges)."""
+    return options_from_params(space, default_params_of(name, space, machine))
+
+
 def _suggest(trial, space: dict[str, Gain]) -> dict:
     for opt, _, key, lo, hi in _entries(space):
         if lo != hi:
@@ -141,9 +148,12 @@ def _suggest(trial, space: dict[str, Gain]) -> dict:
 
 
 # ------------------------------------------------------------------------------------------- evaluation
-def training_scenarios(name: str, options: dict, machine: str = PAPER_MACHINE) -> list[tuple[tuple[str, str], object]]:
+def training_scenarios(name: str, options: dict, machine: str = PAPER_MACHINE,
+                       plant: dict | None = None) -> list[tuple[tuple[str, str], object]]:
     """((case, "nominal" | "perturbed"), Scenario) of every run of a trial: the machine's training cases
-    (the paper arm's three; another shipped machine's no_load, load and noise)."""
+    (the paper arm's three; another shipped machine's no_load, load and noise), their true plant with the
+    ArmParams fields ``plant`` in place (a real valve, say; the controller's model is the true plant but for
+    what the case's ``controller.nominal`` says, as in any scenario)."""
     base = load_machine(machine).params()
     perturbed_plant = {"beta_e": base.beta_e * PERTURBED_BETA,
                        "kq1": (np.asarray(base.kq1) * PERTURBED_KQ).tolist(),
@@ -152,7 +162,9 @@ def training_scenarios(name: str, options: dict, machine: str = PAPER_MACHINE) -
     out = []
     for case in training_cases(machine):
         nominal = get_case(case, machine).override({"controller.name": name, "controller.gain_set": "paper",
-                                           "controller.gains": options})
+                                                    "controller.gains": options})
+        if plant:
+            nominal = nominal.override({"plant.params": {**nominal.plant.params, **plant}})
         out.append(((case, "nominal"), nominal))
         perturbed = nominal.override({"plant.params": {**nominal.plant.params, **perturbed_plant},
                                       "controller.nominal": {**nominal.controller.nominal, **believed}})
@@ -213,9 +225,10 @@ def score(metrics: dict) -> Evaluation:
     return Evaluation(objective, constraints, metrics)
 
 
-def evaluate(name: str, options: dict, executor=None, machine: str = PAPER_MACHINE) -> Evaluation:
+def evaluate(name: str, options: dict, executor=None, machine: str = PAPER_MACHINE,
+             plant: dict | None = None) -> Evaluation:
     """Controller ``name`` with ``options`` on the training scenarios (on ``executor``, or here)."""
-    runs = training_scenarios(name, options, machine)
+    runs = training_scenarios(name, options, machine, plant)
     results = map_runs([s for _, s in runs], executor)
     return score({key: m for (key, _), m in zip(runs, results)})
 
@@ -232,14 +245,17 @@ class TuningReport:
 
 
 def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str | None = None,
-         progress: bool = True, machine: str = PAPER_MACHINE) -> TuningReport:
+         progress: bool = True, machine: str = PAPER_MACHINE, plant: dict | None = None) -> TuningReport:
     """Tune controller ``name`` with ``trials`` trials (see the module docstring) on a shipped ``machine``'s
-    training cases; ``executor`` where each trial's runs go (an
-    :class:`~hydroarc_mj.experiments.executor.Executor`; None: in this process)."""
+    training cases, their true plant with the ArmParams fields ``plant`` in place; ``executor`` where each
+    trial's runs go (an :class:`~hydroarc_mj.experiments.executor.Executor`; None: in this process). A bad
+    ``plant`` field is a ScenarioError naming it, before any trial."""
     import optuna
 
     training_cases(machine)
     space = search_space(name, machine)
+    plant = dict(plant or {})
+    training_scenarios(name, paper_options(name, space, machine), machine, plant)   # checks the fields
     if not (isinstance(trials, int) and trials >= 1):
         raise TuningError(f"trials must be an integer >= 1; got {trials!r}")
     out = Path(out)
@@ -253,7 +269,7 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
     for k in range(trials):
         trial = study.ask()
         options = _suggest(trial, space)
-        ev = evaluate(name, options, executor, machine)
+        ev = evaluate(name, options, executor, machine, plant)
         for key in CONSTRAINTS:
             trial.set_constraint(key, ev.constraints[key])
         study.tell(trial, ev.objective)
@@ -278,6 +294,8 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
                 "wall_s": round(wall, 1), "constraints": b["constraints"], "gains": b["options"]}
         if machine != PAPER_MACHINE:
             best = {"machine": machine, **best}
+        if plant:
+            best["plant"] = plant      # what the training plant had beyond its cases (the record reproduces with it)
         files.append(write_record(name, best, out / f"{name}.toml"))
     return TuningReport(name, out, best, history, wall, files)
 

@@ -261,3 +261,23 @@ def learning_curve(history: list[dict], path, baseline: dict | None = None) -> P
     ax.legend(fontsize=7, ncol=3)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def valve_bandwidth(curves: list[dict], path) -> Path:
+    """Error against valve bandwidth (:mod:`hydroarc_mj.experiments.valves`): per curve (label, bandwidths [Hz],
+    error [mrad], ideal [mrad], colour index, dashed), the error as a line and the same gains with the ideal valve
+    as a thin horizontal one."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for c in curves:
+        colour = f"C{c['colour']}"
+        ax.plot(c["bandwidths"], c["error"], "--" if c["dashed"] else "-", color=colour, marker="o", ms=3,
+                label=c["label"])
+        ax.axhline(c["ideal"], color=colour, lw=0.6, ls="-." if c["dashed"] else ":")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("valve bandwidth [Hz] (second order, damping 0.7)")
+    ax.set_ylabel("max|e| after 0.5 s, geometric mean over joints [mrad]")
+    ax.set_title("case 1 with a real valve; thin lines: the same gains with the ideal valve", fontsize=9)
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    return _save(fig, path)

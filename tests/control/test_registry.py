@@ -22,7 +22,7 @@ def test_unknown_controller_names_the_registered_ones():
 
 
 def test_gain_sets_resolve_to_tuned_where_a_controller_has_it_and_name_what_it_has():
-    assert registry.GAIN_SETS == ("paper", "tuned")
+    assert registry.GAIN_SETS == ("paper", "tuned", "tuned_valve")
     name, options = registry.resolve_gain_set("observer", None)
     assert name == "tuned" and options == registry.gain_sets("observer")["tuned"] and options
     assert registry.resolve_gain_set("observer", "paper") == ("paper", {})

@@ -78,15 +78,47 @@ def test_committed_tuned_gains_reproduce_their_recorded_objective(name):
 
 
 def assert_reproduces(name: str, record: dict, machine: str = "arm") -> None:
-    """A committed tuning record, evaluated again on its machine's training cases: its objective and
-    constraints (to 1e-9), feasible, under the paper arm's trial budget, no worse than feasible paper gains."""
-    ev = tuning.evaluate(name, dict(record["gains"]), machine=machine)
+    """A committed tuning record, evaluated again on its machine's training cases (with the plant fields it
+    trained with): its objective and constraints (to 1e-9), feasible, under the paper arm's trial budget, no
+    worse than feasible paper gains."""
+    ev = tuning.evaluate(name, dict(record["gains"]), machine=machine, plant=record.get("plant"))
     assert ev.objective == pytest.approx(record["objective"], rel=1e-9, abs=0)
     for key, value in record["constraints"].items():
         assert ev.constraints[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
     assert ev.feasible
     assert record["trials"] == tuned_records()[BUILTIN[0]]["trials"], "one trial budget for every controller"
     assert record["objective"] <= record["objective_paper"] or not record["paper_feasible"]
+
+
+VALVE_TUNED = sorted(tuned_records("arm", "tuned_valve"))
+
+
+@pytest.mark.parametrize("name", VALVE_TUNED)
+def test_the_valve_tuned_gains_reproduce_their_recorded_objective(name):
+    """controllers/tuned_valve_gains.toml: tuned with an 80 Hz, 0.7-damped spool in the training plant; each
+    record names that plant and reproduces its objective and constraints on it."""
+    record = tuned_records("arm", "tuned_valve")[name]
+    assert record["plant"] == {"valve_bandwidth_hz": 80, "valve_damping": 0.7}
+    assert "--plant valve_bandwidth_hz=80 valve_damping=0.7" in record["command"]
+    assert_reproduces(name, record)
+
+
+def test_the_valve_tuned_set_is_a_gain_set_of_the_controllers_it_has():
+    """A controller whose valve tuning found no feasible trial (docs/valves.md) has no tuned_valve set."""
+    assert VALVE_TUNED and set(VALVE_TUNED) <= set(BUILTIN)
+    for name in BUILTIN:
+        expected = {"paper", "tuned"} | ({"tuned_valve"} if name in VALVE_TUNED else set())
+        assert set(registry.gain_sets(name)) == expected, name
+
+
+def test_a_bad_plant_field_for_tuning_is_named(tmp_path, capsys):
+    code = cli.main(["tune", "--controller", "pid", "--trials", "1", "--out", str(tmp_path / "t"), "--plant",
+                     "valve_bandwidth=80"])
+    assert code == 2 and "plant.params.valve_bandwidth: unknown parameter" in capsys.readouterr().err
+    code = cli.main(["tune", "--controller", "pid", "--trials", "1", "--out", str(tmp_path / "t"), "--plant",
+                     "valve_bandwidth_hz"])
+    assert code == 2 and "expected FIELD=VALUE" in capsys.readouterr().err
+    assert not (tmp_path / "t").exists()
 
 
 EXCAVATOR_TUNED = sorted(tuned_records("excavator"))
