@@ -36,3 +36,12 @@ def test_the_tables_name_every_row_and_a_failure():
     text = valves.table(res, ["pid"])
     assert "| ideal | 1, 2, 3 | 1, 2, 3 |" in text and "| 80 Hz | 1, 2, 3 | failed (diverged at t = 1.2 s) |" in text
     assert np.isnan(valves.geometric(res["sweep", 80.0, "pid", "tuned_valve"]))
+
+
+def test_the_command_names_a_missing_docs_block_before_running(tmp_path, capsys):
+    from hydroarc_mj import cli
+
+    (tmp_path / "docs").mkdir()
+    code = cli.main(["valves", "--out", str(tmp_path / "out"), "--serial", "--docs", str(tmp_path)])
+    assert code == 2 and "valve-table" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
