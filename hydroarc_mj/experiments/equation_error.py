@@ -116,14 +116,22 @@ def spool_track(order, steps, a11, a12, a21, a22, b1, b2, u_max):
     return pos
 
 
+@njit(cache=True)
+def openings(pos, deadband):
+    """The opening [V] of every spool position (:func:`hydroarc_mj.arm.hydraulics.valve_opening`)."""
+    out = np.empty_like(pos)
+    for k in range(pos.shape[0]):
+        for i in range(pos.shape[1]):
+            out[k, i] = hydraulics.valve_opening(pos[k, i], deadband)
+    return out
+
+
 def valve_openings(u: np.ndarray, params, n_sub: int, h: float) -> np.ndarray:
     """(n, actuators) the valve opening [V] about each sample time: the spool positions
     (:func:`spool_positions`) less the believed deadband; the value at sample k is the mean of the openings of
     the plant step before it and the plant step after it (the command changes at a sample; a plant step's flow
     uses the spool position at its end)."""
-    db = params.valve_deadband
-    pos = spool_positions(u, params, n_sub, h)
-    opening = np.where(pos > db, pos - db, np.where(pos < -db, pos + db, 0.0))
+    opening = openings(spool_positions(u, params, n_sub, h), params.valve_deadband)
     after = opening[::n_sub]
     before = np.concatenate([after[:1], opening[n_sub - 1::n_sub][:-1]])
     return 0.5 * (before + after)

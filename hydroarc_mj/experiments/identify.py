@@ -315,6 +315,7 @@ class Fit:
     method: str = "both"
     equation: equation_error.EquationFit | None = None
     started_from: str = "file"   # where the output error started: the machine's "file" or the "equation" error
+    held_out_q: list = dataclasses.field(default_factory=list)   # per held-out window, q simulated with the fit
 
     def params(self) -> tuple[ArmParams, float]:
         """(the machine's parameters, payload) with the fitted values."""
@@ -424,20 +425,11 @@ def identify(log: MachineLog, machine, fit, window: float = 1.0, holdout: float 
         sol = least_squares(prob.residuals, x0, bounds=(lower, np.inf), x_scale="jac", diff_step=1e-3, xtol=1e-6,
                             ftol=1e-8, max_nfev=200)
         values = [p.from_x(v) for p, v in zip(prob.plist, sol.x)]
-        k = len(sol.x)
         J, r = sol.jac, sol.fun
-        bread = np.linalg.pinv(J.T @ J)
         # windows as clusters: the residuals within a window are correlated (an error carries into the samples
-        # after it), those of different windows are not; the sandwich (J^T J)^-1 (sum_w J_w^T r_w r_w^T J_w)
-        # (J^T J)^-1 with the small-sample factor G / (G - 1)
-        meat = np.zeros((k, k))
-        offset = 0
-        for size in prob.window_sizes:
-            g = J[offset:offset + size].T @ r[offset:offset + size]
-            meat += np.outer(g, g)
-            offset += size
-        groups = len(prob.window_sizes)
-        cov = bread @ meat @ bread * (groups / max(groups - 1, 1))
+        # after it), those of different windows are not
+        sizes = prob.window_sizes
+        cov = equation_error.sandwich(J, r, np.repeat(np.arange(len(sizes)), sizes))
         rows, warnings = [], list(stage.notes) if stage is not None else []
         for i, p in enumerate(prob.plist):
             se_x = math.sqrt(max(cov[i, i], 0.0)) if np.isfinite(cov[i, i]) else math.inf
@@ -453,16 +445,16 @@ def identify(log: MachineLog, machine, fit, window: float = 1.0, holdout: float 
         eq = [stage.estimates[p.label].value for p in prob.plist]
         if all(usable(p, v) or (not p.log and v == 0) for p, v in zip(prob.plist, eq)):
             compared.append(("equation", eq))
+    held_out = {}
     for label, vals in compared:
         arm = prob.arm(vals)
-        for w in prob.check_windows:
-            sim = simulate_window(arm, log, w, prob.n_sub, prob.start_qd)["q"]
-            err = sim - log.q[w.k0 + 1:w.k1 + 1]
-            validation.setdefault(label, []).append(err)
+        held_out[label] = [simulate_window(arm, log, w, prob.n_sub, prob.start_qd)["q"] for w in prob.check_windows]
+        for w, sim in zip(prob.check_windows, held_out[label]):
+            validation.setdefault(label, []).append(sim - log.q[w.k0 + 1:w.k1 + 1])
     rms = {label: np.sqrt(np.mean(np.vstack(errs) ** 2, axis=0)) for label, errs in validation.items()}
     table = {j: {label: float(v[i]) for label, v in rms.items()} for i, j in enumerate(log.joints)}
     return Fit(rows, warnings, table, cost, prob.evaluations, time.perf_counter() - t0, prob, values, method,
-               stage, started)
+               stage, started, held_out["fitted"])
 
 
 def identified_toml(fit: Fit) -> str:
@@ -529,11 +521,9 @@ def figure(fit: Fit, path) -> Path:
     import matplotlib.pyplot as plt
 
     prob, log = fit.problem, fit.problem.log
-    arm = prob.arm(fit.values)
     n = len(log.joints)
     fig, axes = plt.subplots(n, 1, figsize=(7, 1.8 * n), sharex=True, squeeze=False)
-    for w in prob.check_windows:
-        sim = simulate_window(arm, log, w, prob.n_sub, prob.start_qd)["q"]
+    for w, sim in zip(prob.check_windows, fit.held_out_q):
         t = log.t[w.k0 + 1:w.k1 + 1]
         for j in range(n):
             ax = axes[j, 0]
