@@ -571,15 +571,11 @@ def plant_fields(items) -> dict:
 
 def _tune(args) -> int:
     from hydroarc_mj.experiments.executor import Executor, ExecutorError
-    from hydroarc_mj.experiments.tuning import TuningError, merge_record, search_space, tune
+    from hydroarc_mj.experiments.tuning import TuningError, checked_space, merge_record, tune
 
     try:
-        from hydroarc_mj.experiments.tuning import paper_options, training_cases, training_scenarios
-
-        training_cases(args.machine)
-        space = search_space(args.controller, args.machine)
         plant = plant_fields(args.plant)
-        training_scenarios(args.controller, paper_options(args.controller, space, args.machine), args.machine, plant)
+        checked_space(args.controller, args.machine, plant)
     except (TuningError, ValueError) as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

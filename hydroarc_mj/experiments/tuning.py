@@ -244,6 +244,15 @@ class TuningReport:
     files: list
 
 
+def checked_space(name: str, machine: str = PAPER_MACHINE, plant: dict | None = None) -> dict[str, Gain]:
+    """The controller's search space on ``machine``, after checking that the machine has the training cases and
+    that the training scenarios take ``plant`` (a TuningError or a ScenarioError naming what is wrong)."""
+    training_cases(machine)
+    space = search_space(name, machine)
+    training_scenarios(name, paper_options(name, space, machine), machine, plant)
+    return space
+
+
 def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str | None = None,
          progress: bool = True, machine: str = PAPER_MACHINE, plant: dict | None = None) -> TuningReport:
     """Tune controller ``name`` with ``trials`` trials (see the module docstring) on a shipped ``machine``'s
@@ -252,10 +261,8 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
     ``plant`` field is a ScenarioError naming it, before any trial."""
     import optuna
 
-    training_cases(machine)
-    space = search_space(name, machine)
     plant = dict(plant or {})
-    training_scenarios(name, paper_options(name, space, machine), machine, plant)   # checks the fields
+    space = checked_space(name, machine, plant)
     if not (isinstance(trials, int) and trials >= 1):
         raise TuningError(f"trials must be an integer >= 1; got {trials!r}")
     out = Path(out)
