@@ -46,6 +46,14 @@ def _convergence_run(job):
     return job, run_case(case, controller, gains="paper", plant_dt=h).metrics()
 
 
+def metric_change(m: dict, ref: dict, key: str) -> tuple[float, int]:
+    """The largest relative change over the joints of metric ``key`` of run metrics ``m`` against ``ref``, and
+    its joint."""
+    rel = np.abs(np.array(m[key]) / np.array(ref[key]) - 1)
+    j = int(np.argmax(rel))
+    return float(rel[j]), j
+
+
 def convergence_table(cases, controllers, steps, jobs: int = 1) -> str:
     """The largest relative change over the joints of max|e| after settling and RMS e between
     consecutive plant steps, for each case and controller (the default step's justification)."""
@@ -63,8 +71,7 @@ def convergence_table(cases, controllers, steps, jobs: int = 1) -> str:
         for k in controllers:
             cells = []
             for a, b in pairs:
-                ch = [np.max(np.abs(np.array(res[c, k, b][key]) / np.array(res[c, k, a][key]) - 1))
-                      for key in CONVERGENCE_KEYS]
+                ch = [metric_change(res[c, k, b], res[c, k, a], key)[0] for key in CONVERGENCE_KEYS]
                 worst[a, b] = max(worst.get((a, b), 0.0), *ch)
                 cells.append(f"{100 * ch[0]:5.1f}% / {100 * ch[1]:5.1f}%")
             lines.append(f"{c:9s} {k:12s} " + "   ".join(cells))
@@ -139,11 +146,10 @@ def integrator_table(jobs: int = 1, schemes=SCHEMES, machine: str = "arm") -> tu
             ref = runs[b][key][0]
             run_worst = 0.0
             for name in CONVERGENCE_KEYS:
-                rel = np.abs(np.array(m[name]) / np.array(ref[name]) - 1)
-                j = int(np.argmax(rel))
-                run_worst = max(run_worst, float(rel[j]))
-                if rel[j] > worst:
-                    worst = float(rel[j])
+                rel, j = metric_change(m, ref, name)
+                run_worst = max(run_worst, rel)
+                if rel > worst:
+                    worst = rel
                     where = (f"{key[0]}, {key[1]} ({key[2]}), {name} of joint {j}: {1e3 * m[name][j]:.4g} against "
                              f"{1e3 * ref[name][j]:.4g} mrad")
             per_run.append(run_worst)
