@@ -219,22 +219,24 @@ def _ctrl(name):
     return registry.make_controller(name, nominal_model(), CONTROL_DT)
 
 
+def replay_rtf(arm, u) -> float:
+    """The plant-only limit: real-time factor of the compiled loop on ``arm`` with a law that replays the commands
+    ``u`` (one per sample) along the reference motion."""
+    from hydroarc_mj.run.motion import ReferenceMotion
+    from hydroarc_mj.run.simulate import CONTROL_DT, simulate
+
+    r = simulate(arm, Replay(u, CONTROL_DT), ReferenceMotion(), compiled=True)
+    return r.t[-1] / r.wall_time
+
+
 def closed_loops(controllers, repeats: int) -> dict:
     """Warm RTF of every controller, compiled and Python loop (interleaved), and the plant-only limit."""
     from hydroarc_mj.arm.plant import HydraulicArm
     from hydroarc_mj.run.build import run_case
-    from hydroarc_mj.run.motion import ReferenceMotion
-    from hydroarc_mj.run.simulate import CONTROL_DT, simulate
 
     ref_run = run_case(CASE, "observer")
-    replay_u = ref_run.u
     arm = HydraulicArm(payload=0.0)
-    reference = ReferenceMotion()
-
-    def replay():
-        return simulate(arm, Replay(replay_u, CONTROL_DT), reference, compiled=True)
-
-    replay()
+    replay_rtf(arm, ref_run.u)
     for c in controllers:
         run_case(CASE, c)  # warm-up: numba dispatch, caches
         run_case(CASE, c, compiled=False, duration=0.05)
@@ -242,8 +244,7 @@ def closed_loops(controllers, repeats: int) -> dict:
     plant = []
     runs = {}
     for _ in range(repeats):
-        r = replay()
-        plant.append(r.t[-1] / r.wall_time)
+        plant.append(replay_rtf(arm, ref_run.u))
         for c in controllers:
             for mode in ("compiled", "python"):
                 res = run_case(CASE, c, compiled=None if mode == "compiled" else False)
@@ -266,27 +267,19 @@ def scheme_loops(controllers, repeats: int) -> dict:
     least disturbed by other work on a shared machine) and the median."""
     from hydroarc_mj.arm.plant import HydraulicArm
     from hydroarc_mj.run.build import case_scenario, run_case, run_scenario
-    from hydroarc_mj.run.motion import ReferenceMotion
-    from hydroarc_mj.run.simulate import CONTROL_DT, simulate
 
     replay_u = run_case(CASE, "observer").u
-    reference = ReferenceMotion()
     arms = {s: HydraulicArm(payload=0.0, timestep=s[1], integrator=s[0]) for s in SCHEME_SETTINGS}
     scen = {(s, c): case_scenario(CASE, c).override({"plant.timestep": s[1], "plant.integrator": s[0]})
             for s in SCHEME_SETTINGS for c in controllers}
-
-    def replay(s):
-        return simulate(arms[s], Replay(replay_u, CONTROL_DT), reference, compiled=True)
-
     for s in SCHEME_SETTINGS:                     # warm-up: compile and dispatch
-        replay(s)
+        replay_rtf(arms[s], replay_u)
         for c in controllers:
             run_scenario(scen[s, c])
     rows = {}
     for _ in range(repeats):
         for s in SCHEME_SETTINGS:
-            r = replay(s)
-            rows.setdefault((s, "plant"), []).append(r.t[-1] / r.wall_time)
+            rows.setdefault((s, "plant"), []).append(replay_rtf(arms[s], replay_u))
             for c in controllers:
                 res = run_scenario(scen[s, c])
                 if res.diverged:
