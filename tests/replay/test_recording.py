@@ -207,15 +207,6 @@ THEME_BACKGROUNDS = ((0, 0, 0), (255, 255, 255))   # the viewer's dark and light
 MIN_CONTRAST = 2.0        # WCAG contrast ratio of every series colour against both
 
 
-def read_chunks(path) -> dict:
-    """entity path -> (static chunks, temporal chunks) of a recording."""
-    out = {}
-    for ch in RrdReader(path).stream().to_chunks():
-        static, temporal = out.setdefault(ch.entity_path.lstrip("/"), ([], []))
-        (static if ch.is_static else temporal).append(ch)
-    return out
-
-
 def static_field(chunks, path, name):
     (row,) = [r for ch in chunks[path][0] for r in ch.to_record_batch().to_pylist() if r.get(name) is not None]
     return row[name]
@@ -241,7 +232,7 @@ def adaptive(tmp_path_factory):
     out = {}
     for name in ("observer", "overparam"):
         res = run_case("load", name, gains="paper", duration=ESTIMATE_DURATION)
-        out[name] = res, read_chunks(recording.record_run(res, tmp_path_factory.mktemp(name) / f"{name}.rrd"))
+        out[name] = res, rrd_chunks(recording.record_run(res, tmp_path_factory.mktemp(name) / f"{name}.rrd"))
     return out
 
 
@@ -253,7 +244,7 @@ def estimate_entities(chunks) -> set:
 def test_payload_is_drawn_only_with_a_payload(chunks, tmp_path):
     assert "world/arm/payload" in chunks   # the load case: 30 kg
     res = run_case("no_load", TEST_CONTROLLER, gains="paper", duration=0.05)
-    bare = read_chunks(recording.record_run(res, tmp_path / "no_load.rrd"))
+    bare = rrd_chunks(recording.record_run(res, tmp_path / "no_load.rrd"))
     assert "world/arm/payload" not in bare and "world/arm/stick" in bare
 
 
