@@ -275,14 +275,21 @@ class Problem:
         params, payload = apply(values, self.plist, self.params, self.payload, self.viscous)
         return HydraulicArm(payload=payload, params=params, machine=self.machine)
 
+    def chunks(self, which: list[Window]) -> list[list[Window]]:
+        """The windows as the executor's workers take them (one chunk without an executor), in the order
+        :meth:`residuals_of` returns their residuals."""
+        workers = getattr(self.executor, "workers", None) or 1
+        if self.executor is None or min(workers, len(which)) == 1:
+            return [which]
+        return [which[i::workers] for i in range(min(workers, len(which)))]
+
     def residuals_of(self, values, which: list[Window]) -> np.ndarray:
         def one(chunk):
             arm = self.arm(values)
             return np.concatenate([window_residuals(arm, self.log, w, self.n_sub, self.start_qd) for w in chunk])
-        workers = getattr(self.executor, "workers", None) or 1
-        chunks = [which[i::workers] for i in range(min(workers, len(which)))]
+        chunks = self.chunks(which)
         self.evaluations += 1
-        if self.executor is None or len(chunks) == 1:
+        if len(chunks) == 1:
             return one(which)
         return np.concatenate(self.executor.map(one, chunks))
 
@@ -293,11 +300,8 @@ class Problem:
     def window_sizes(self) -> list[int]:
         """The residuals of each fitted window, in the order :meth:`residuals` returns them."""
         signals = sum(getattr(self.log, f) is not None for f in ("q", "qd", "P1", "P2"))
-        workers = getattr(self.executor, "workers", None) or 1
-        order = [w for i in range(min(workers, len(self.fit_windows))) for w in self.fit_windows[i::workers]]
-        if self.executor is None:
-            order = self.fit_windows
-        return [(w.k1 - w.k0) * len(self.log.joints) * signals for w in order]
+        return [(w.k1 - w.k0) * len(self.log.joints) * signals for chunk in self.chunks(self.fit_windows)
+                for w in chunk]
 
 
 @dataclasses.dataclass
