@@ -53,6 +53,14 @@ from hydroarc_mj.control.controller import Controller, Gain, Kernel, Measurement
 from .arc_core import step1_errors, step1_theta_names, virtual_control_rate
 from .common import JointOptions, choice, compressibility_flow, gain, joint_space, valve_command
 from .gain_sets import CommittedGains
+from .valve_step import (
+    VALVE_STEP_DEFAULTS,
+    ValveStep,
+    ValveStepState,
+    valve_step,
+    valve_step_constants,
+    valve_step_state,
+)
 
 DEFAULT_GAINS = dict(k1=60.0, K2=(12000.0, 12000.0, 4000.0), K3=(300.0, 300.0, 300.0))
 ACCELERATIONS = ("reference", "model")
@@ -68,12 +76,14 @@ class BacksteppingGains(NamedTuple):
     theta: np.ndarray   # (1 + n,) fixed model parameters [m_L (kg), T_n1..n (N m)]
     model_accel: float  # 1: dP_Ld/dt along the model's acceleration at the measured P_L; 0: along qdd_r
     dt: float           # controller period [s] (unused by the law: it integrates nothing)
+    valve: ValveStep    # the spool step (order 0 where the nominal valve is ideal)
 
 
 class BacksteppingState(NamedTuple):
     """The last sample's errors, written in place (the law integrates nothing; kept for diagnostics)."""
 
     z: np.ndarray       # (2, n): z2 [rad/s] and z3 [N]
+    valve: ValveStepState  # the spool model of the valve step
 
 
 @njit(cache=True)
@@ -118,13 +128,14 @@ def backstepping_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     QLd = compressibility_flow(x, J * qd, hyd) + (PLd_rate - J * z2 - g.K3 * z3) / hyd.beta_e
     state.z[0, :] = z2
     state.z[1, :] = z3
-    return valve_command(QLd, P1, P2, x, hyd, hyd.u_max)
+    return valve_step(g.valve, state.valve, valve_command(QLd, P1, P2, x, hyd, hyd.u_max), z3)
 
 
 class Backstepping(CommittedGains, JointOptions, Controller):
     """Known-model backstepping (module docstring): no adaptation, no robust term, no observer.
 
-    Options: k1 [1/s]; K2 [N m s/rad] and K3 [1/s] (one per joint: swing/boom/stick on the paper arm); theta,
+    Options: k1 [1/s]; K2 [N m s/rad] and K3 [1/s] (one per joint: swing/boom/stick on the paper arm); valve_*:
+    the valve step's options (:mod:`controllers.valve_step`), used where the nominal model has a valve; theta,
     the model's fixed [m_L (kg), T_n1..n (N m)] (default zeros: the nominal arm; the true payload makes it
     the known-model controller of a loaded arm); acceleration, "reference" or "model" (what dP_Ld/dt is
     taken along). On n != 3 joints the default K2, K3 are n copies of the median of the paper arm's.
@@ -132,6 +143,7 @@ class Backstepping(CommittedGains, JointOptions, Controller):
 
     name = "backstepping"
     label = "backstepping (known model)"
+    valve_aware = True   # the spool step of controllers.valve_step
     theta_names = ()
     # what hydroarc tune searches: the two steps' feedback gains, per joint
     search_space = dict(k1=Gain(30.0, 1000.0), K2=Gain(50.0, 30000.0, size=3), K3=Gain(20.0, 1500.0, size=3))
@@ -147,7 +159,10 @@ class Backstepping(CommittedGains, JointOptions, Controller):
 
     def __init__(self, nominal: NominalModel, dt: float, k1=DEFAULT_GAINS["k1"], K2=DEFAULT_GAINS["K2"],
                  K3=DEFAULT_GAINS["K3"], theta=THETA,
-                 acceleration: str = "reference"):
+                 acceleration: str = "reference", valve_k4=VALVE_STEP_DEFAULTS["valve_k4"],
+                 valve_k5=VALVE_STEP_DEFAULTS["valve_k5"], valve_filter=VALVE_STEP_DEFAULTS["valve_filter"],
+                 valve_bandwidth_error=VALVE_STEP_DEFAULTS["valve_bandwidth_error"],
+                 valve_eps=VALVE_STEP_DEFAULTS["valve_eps"]):
         super().__init__(nominal, dt)
         self.init_joints(nominal)
         th = self.theta_gain("theta", theta, step1_theta_names(self.joints), allow_negative=True)
@@ -158,12 +173,14 @@ class Backstepping(CommittedGains, JointOptions, Controller):
             raise ValueError(f"controller option k1 must be > 0 [1/s]; got {k1}")
         K2, K3 = self.joint_gain("K2", K2), self.joint_gain("K3", K3)
         choice("acceleration", acceleration, ACCELERATIONS)
-        self.gains = BacksteppingGains(k1, K2, K3, th, 1.0 if acceleration == "model" else 0.0, self.dt)
+        self.valve = valve_step_constants(nominal, self.dt, valve_k4, valve_k5, valve_filter, valve_bandwidth_error,
+                                          valve_eps)
+        self.gains = BacksteppingGains(k1, K2, K3, th, 1.0 if acceleration == "model" else 0.0, self.dt, self.valve)
         self.chain = nominal.dynamics.chain
         self.hyd = nominal.hydraulics
 
     def reset(self, t: float, meas: Measurement) -> None:
-        self.state = BacksteppingState(np.zeros((2, self.n)))
+        self.state = BacksteppingState(np.zeros((2, self.n)), valve_step_state(self.gains.valve))
 
     def kernel(self) -> Kernel:
         return Kernel(backstepping_step, no_theta, (self.chain, self.hyd, self.gains), self.state)

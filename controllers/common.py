@@ -21,6 +21,8 @@ from numba import njit
 from hydroarc_mj.arm.hydraulics import signed_root
 from hydroarc_mj.arm.params import JOINT_NAMES
 
+from .valve_step import valve_space
+
 
 def joint_names(nominal) -> tuple[str, ...]:
     """The machine's joint names: ``nominal.joint_names`` where it names every joint, else the paper arm's
@@ -171,7 +173,10 @@ class JointOptions:
     @classmethod
     def machine_space(cls, space: dict, nominal) -> dict:
         """A search space sized for n joints with the ranges of ``inertia_scaled`` scaled by the machine's
-        :func:`inertia_scale` (as it is on the paper arm)."""
+        :func:`inertia_scale` (as it is on the paper arm), and, for a valve-aware law told of a valve, the valve
+        step's options (:func:`~controllers.valve_step.valve_space`)."""
+        if getattr(cls, "valve_aware", False):
+            space = valve_space(space, nominal)
         scale = inertia_scale(nominal)
         if scale is None:
             return space

@@ -92,6 +92,14 @@ from .common import (
     valve_command,
 )
 from .gain_sets import CommittedGains
+from .valve_step import (
+    VALVE_STEP_DEFAULTS,
+    ValveStep,
+    ValveStepState,
+    valve_step,
+    valve_step_constants,
+    valve_step_state,
+)
 
 THETA_NAMES = ("J_swing", "J_boom", "J_stick", "d_swing", "d_boom", "d_stick")
 J_REGRESSORS = ("delayed", "measured")   # the qd of the J regressor's qdd_r: the previous sample's or this one's
@@ -218,12 +226,14 @@ class IndependentGains(NamedTuple):
     dt: float               # controller period [s]
     delayed: bool           # the J regressor from the previous sample's qd (j_regressor="delayed")
     j_settle: float         # T [s] of the J rates gamma_J / (1 + t/T); inf: constant rates
+    valve: ValveStep        # the spool step (order 0 where the nominal valve is ideal)
 
 
 class IndependentState(NamedTuple):
     theta: np.ndarray       # theta^ = [J (n), d (n)], advanced in place
     qd_prev: np.ndarray     # (n,) the previous sample's measured qd (the first sample's at the start)
     samples: np.ndarray     # (1,) samples since reset (t = samples dt)
+    valve: ValveStepState   # the spool model of the valve step
 
 
 @njit(cache=True)
@@ -268,7 +278,7 @@ def independent_step(fit, hyd, g, state, q, qd, P1, P2, ref):
     copy_into(theta, th_new)
     copy_into(state.qd_prev, qd)
     state.samples[0] += 1.0
-    return u
+    return valve_step(g.valve, state.valve, u, z3)
 
 
 def parameter_bounds(dynamics, joint_range, q_start, payload_max=60.0, disturbance_max=200.0):
@@ -344,8 +354,9 @@ def default_gamma(n: int) -> tuple:
 class IndependentARC(CommittedGains, JointOptions, Controller):
     """Per-joint single-rod ARC (Yao et al. 2000), coupling lumped into d_i (module docstring).
 
-    Options: k1 [1/s]; k2, ks2 [N m s/rad] (linear and robust z2 gains); k3, ks3 [1/s] (each one number or
-    one per joint); gamma (2 n,) adaptation rates for [J (n), d (n)] (n = 3 on the paper arm); adapt (False
+    Options: valve_*: the valve step's options (:mod:`controllers.valve_step`), used where the nominal model has a
+    valve; k1 [1/s]; k2, ks2 [N m s/rad] (linear and robust z2 gains); k3, ks3 [1/s] (each one number or one per
+    joint); gamma (2 n,) adaptation rates for [J (n), d (n)] (n = 3 on the paper arm); adapt (False
     freezes every estimate at its start value, as the coordinated ARCs' option of that name does);
     model_compensation (False drops J^ qdd_r + d^ from P_Ld);
     j_regressor ("delayed" or "measured") and j_settle [s] (inf: constant J rates), the inertia law under
@@ -356,6 +367,7 @@ class IndependentARC(CommittedGains, JointOptions, Controller):
 
     name = "independent"
     label = "independent ARC"
+    valve_aware = True   # the spool step of controllers.valve_step
     theta_names = THETA_NAMES
     # what hydroarc tune searches: every feedback gain of both steps and the six adaptation rates
     search_space = dict(k1=Gain(30.0, 1000.0), k2=Gain(20.0, 20000.0, size=3), ks2=Gain(1.0, 5000.0, size=3),
@@ -389,7 +401,11 @@ class IndependentARC(CommittedGains, JointOptions, Controller):
 
     def __init__(self, nominal: NominalModel, dt: float, k1=DEFAULT_K1, k2=DEFAULT_K2,
                  ks2=DEFAULT_KS2, k3=DEFAULT_K3, ks3=DEFAULT_KS3, gamma=DEFAULT_GAMMA, adapt: bool = True,
-                 model_compensation: bool = True, j_regressor: str = "delayed", j_settle=DEFAULT_J_SETTLE):
+                 model_compensation: bool = True, j_regressor: str = "delayed", j_settle=DEFAULT_J_SETTLE,
+                 valve_k4=VALVE_STEP_DEFAULTS["valve_k4"],
+                 valve_k5=VALVE_STEP_DEFAULTS["valve_k5"], valve_filter=VALVE_STEP_DEFAULTS["valve_filter"],
+                 valve_bandwidth_error=VALVE_STEP_DEFAULTS["valve_bandwidth_error"],
+                 valve_eps=VALVE_STEP_DEFAULTS["valve_eps"]):
         super().__init__(nominal, dt)
         self.init_joints(nominal)
         n = self.n
@@ -408,11 +424,14 @@ class IndependentARC(CommittedGains, JointOptions, Controller):
             raise ValueError(f"controller option gamma must be {2 * n} finite rates >= 0 "
                              f"({', '.join(self.theta_names)}); got {gamma!r}")
         num = self.joint_numbers
+        self.valve = valve_step_constants(nominal, self.dt, valve_k4, valve_k5, valve_filter, valve_bandwidth_error,
+                                          valve_eps)
         self._gains = dict(k1=float(k1), k2=num("k2", k2) + num("ks2", ks2, positive=False),
                            k3=num("k3", k3) + num("ks3", ks3, positive=False),
                            gamma=g * (1.0 if adapt else 0.0),
                            comp_scale=1.0 if model_compensation else 0.0, dt=self.dt,
-                           delayed=j_regressor == "delayed", j_settle=float(j_settle))
+                           delayed=j_regressor == "delayed", j_settle=float(j_settle),
+                           valve=self.valve)
         self.hyd = nominal.hydraulics
         self.fit = fit_cylinders(nominal.dynamics, nominal.joint_range, nominal.hydraulics.swept, self.joints)
         self._bounds = None
@@ -423,7 +442,8 @@ class IndependentARC(CommittedGains, JointOptions, Controller):
                                                 b.payload_max, b.disturbance_max)
         self.gains = IndependentGains(lo=np.ascontiguousarray(self._bounds[:, 0]),
                                       hi=np.ascontiguousarray(self._bounds[:, 1]), **self._gains)
-        self.state = IndependentState(theta0, np.array(meas.qd, float), np.zeros(1))
+        self.state = IndependentState(theta0, np.array(meas.qd, float), np.zeros(1),
+                                      valve_step_state(self.gains.valve))
 
     def kernel(self) -> Kernel:
         return Kernel(independent_step, independent_theta, (self.fit, self.hyd, self.gains), self.state)

@@ -80,6 +80,14 @@ from .payload_estimator import (
 )
 from .payload_estimator import THETA_NAMES as LS_THETA_NAMES
 from .payload_estimator import theta_names as ls_theta_names
+from .valve_step import (
+    VALVE_STEP_DEFAULTS,
+    ValveStep,
+    ValveStepState,
+    valve_step,
+    valve_step_constants,
+    valve_step_state,
+)
 
 THETA_NAMES = ("m_L", "T_swing", "T_boom", "T_stick")
 M_L_MAX, T_N_MAX = 60.0, 200.0   # [kg], [N m]: docs/reference-arm.md section 6
@@ -192,6 +200,7 @@ class ObserverGains(NamedTuple):
     est: EstimatorGains
     lo: np.ndarray     # (1 + n,) bounds of theta^ and theta-bar (theta_bounds)
     hi: np.ndarray
+    valve: ValveStep   # the spool step (order 0 where the nominal valve is ideal)
 
 
 class ObserverState(NamedTuple):
@@ -202,11 +211,13 @@ class ObserverState(NamedTuple):
     y: np.ndarray          # observer position estimate [rad]
     ydr: np.ndarray        # ydot_r [rad/s]
     est: EstimatorState    # the least-squares payload estimator (always run; it feeds the law with use_ls)
+    valve: ValveStepState  # the spool model of the valve step
 
 
 class ObserverARC(CommittedGains, Step1ARC):
     name = "observer"
     label = "observer-based ARC"
+    valve_aware = True   # the spool step of controllers.valve_step
     theta_names = (THETA_NAMES + tuple("obs_" + n for n in THETA_NAMES)
                    + tuple("ls_" + n for n in LS_THETA_NAMES))
     # what hydroarc tune searches: step 1 and 2 feedback, the robust z2 gain, the T_n adaptation rates
@@ -237,10 +248,15 @@ class ObserverARC(CommittedGains, Step1ARC):
                  kos=ROBUST_GAINS["kos"], Gamma=GAMMA, Gamma_o=PAPER_GAINS["Gamma_o"],
                  theta0=THETA0, adapt=True, model_compensation=True, payload_estimator="ls",
                  ls_lambda=DEFAULT_LAMBDA, ls_forgetting=0.0, ls_rate=DEFAULT_LS_RATE, ls_gate=DEFAULT_LS_GATE,
-                 velocity="observer"):
+                 velocity="observer", valve_k4=VALVE_STEP_DEFAULTS["valve_k4"],
+                 valve_k5=VALVE_STEP_DEFAULTS["valve_k5"], valve_filter=VALVE_STEP_DEFAULTS["valve_filter"],
+                 valve_bandwidth_error=VALVE_STEP_DEFAULTS["valve_bandwidth_error"],
+                 valve_eps=VALVE_STEP_DEFAULTS["valve_eps"]):
         """Gains default to the paper's with the documented changes (on n != 3 joints sized by the rule of the
         module docstring). ``adapt=False`` freezes every estimate
         of the law and ``model_compensation=False`` drops the calculable dP^_Ld/dt of eq. (21): ablations.
+
+        ``valve_*``: the valve step's options (:mod:`controllers.valve_step`), used where the nominal model has a valve.
 
         ``payload_estimator``: "gradient" (the paper: the law's m_L by eq. 24, the observer's by eq. 17) or
         "ls" (both take m_L from the least-squares estimator of :mod:`controllers.payload_estimator`,
@@ -261,17 +277,20 @@ class ObserverARC(CommittedGains, Step1ARC):
         names = step1_theta_names(self.joints)
         self.theta_names = (names + tuple("obs_" + v for v in names)
                             + tuple("ls_" + v for v in ls_theta_names(self.joints)))
+        self.valve = valve_step_constants(nominal, self.dt, valve_k4, valve_k5, valve_filter, valve_bandwidth_error,
+                                          valve_eps)
         Gamma = self.theta_gain("Gamma", Gamma, names) * on
         Gamma_o = self.theta_gain("Gamma_o", Gamma_o, names) * on
         self.gains = ObserverGains(self.k1, self.K2, self.K3, self.Ks2, self.ks3, gain("ko1", ko1, ()),
                                    self.joint_gain("Ko2", Ko2), self.joint_gain("kos", kos), Gamma, Gamma_o,
                                    1.0 if model_compensation else 0.0, self.dt, use_ls, rate, gate,
-                                   1.0 if velocity == "measured" else 0.0, est, self.lo, self.hi)
+                                   1.0 if velocity == "measured" else 0.0, est, self.lo, self.hi, self.valve)
 
     def reset(self, t, meas: Measurement):
         # ydot_r = ydot - k_o1 (q - y), with y = q at start
         self.state = ObserverState(self.theta0.copy(), self.theta0.copy(), np.array(meas.q, float),
-                                   np.array(meas.qd, float), estimator_state(self.theta0, self.gains.est))
+                                   np.array(meas.qd, float), estimator_state(self.theta0, self.gains.est),
+                                   valve_step_state(self.gains.valve))
 
     @property
     def theta_hat(self):
@@ -354,7 +373,7 @@ def observer_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     # about k_o1 dt qdd / (2 rate), 0.07 rad/s here; this form has none.
     copy_into(y, y + g.dt * (ydr + g.ko1 * eo1))
     copy_into(ydr, ydr + g.dt * yddr)
-    return u
+    return valve_step(g.valve, state.valve, u, z3)
 
 
 @njit(cache=True)

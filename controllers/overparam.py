@@ -79,6 +79,14 @@ from .payload_estimator import (
 )
 from .payload_estimator import THETA_NAMES as LS_THETA_NAMES
 from .payload_estimator import theta_names as ls_theta_names
+from .valve_step import (
+    VALVE_STEP_DEFAULTS,
+    ValveStep,
+    ValveStepState,
+    valve_step,
+    valve_step_constants,
+    valve_step_state,
+)
 
 M_MAX = THETA_MAX[0]
 T_MAX = THETA_MAX[1]
@@ -248,6 +256,7 @@ class OverparamGains(NamedTuple):
     hi: np.ndarray
     beta_lo: np.ndarray  # (n (n + 1),) bounds of beta^ (beta_bounds)
     beta_hi: np.ndarray
+    valve: ValveStep     # the spool step (order 0 where the nominal valve is ideal)
 
 
 class OverparamState(NamedTuple):
@@ -256,11 +265,13 @@ class OverparamState(NamedTuple):
     theta: np.ndarray   # theta^ = [m_L, T_n1..n] of step 1
     beta: np.ndarray    # the n (n + 1) beta^ of eq. (29) (12 on the paper arm)
     est: EstimatorState  # the least-squares payload estimator (always run; it feeds step 1 with use_ls)
+    valve: ValveStepState  # the spool model of the valve step
 
 
 class OverparamARC(CommittedGains, Step1ARC):
     name = "overparam"
     label = "overparametrizing ARC"
+    valve_aware = True   # the spool step of controllers.valve_step
     theta_names = THETA_NAMES + BETA_NAMES + tuple("ls_" + n for n in LS_THETA_NAMES)
     # what hydroarc tune searches: step 1 and 2 feedback, the robust z2 gain and the T_n adaptation rates
     # (the payload rate and the betas' rates keep their scaling to this arm)
@@ -292,8 +303,15 @@ class OverparamARC(CommittedGains, Step1ARC):
     def __init__(self, nominal, dt, k1=PAPER_GAINS["k1"], K2=PAPER_GAINS["K2"], K3=PAPER_GAINS["K3"],
                  Ks2=ROBUST_GAINS["Ks2"], ks3=ROBUST_GAINS["ks3"], Gamma_theta=GAMMA_THETA,
                  Gamma_beta=GAMMA_BETA, theta0=THETA0, adapt=True, payload_estimator="gradient",
-                 ls_lambda=DEFAULT_LAMBDA, ls_forgetting=0.0, ls_rate=DEFAULT_LS_RATE, ls_gate=DEFAULT_LS_GATE):
-        """``payload_estimator``: "gradient" (the paper: step 1's m_L by eq. 36) or "ls" (step 1's m_L from the
+                 ls_lambda=DEFAULT_LAMBDA, ls_forgetting=0.0, ls_rate=DEFAULT_LS_RATE, ls_gate=DEFAULT_LS_GATE,
+                 valve_k4=VALVE_STEP_DEFAULTS["valve_k4"],
+                 valve_k5=VALVE_STEP_DEFAULTS["valve_k5"], valve_filter=VALVE_STEP_DEFAULTS["valve_filter"],
+                 valve_bandwidth_error=VALVE_STEP_DEFAULTS["valve_bandwidth_error"],
+                 valve_eps=VALVE_STEP_DEFAULTS["valve_eps"]):
+        """``valve_*``: the valve step's options (:mod:`controllers.valve_step`), used where the nominal model has a
+        valve.
+
+        ``payload_estimator``: "gradient" (the paper: step 1's m_L by eq. 36) or "ls" (step 1's m_L from the
         least-squares estimator, as in the observer-based ARC; see there for the ``ls_*`` options). The
         estimator runs in either case and reports its estimates as ``ls_*``; the betas keep eq. (36).
         On n joints Gamma_theta has 1 + n entries and Gamma_beta n (n + 1) (defaults on n != 3: module
@@ -310,15 +328,18 @@ class OverparamARC(CommittedGains, Step1ARC):
         betas = beta_names(n)
         self.theta_names = names + betas + tuple("ls_" + v for v in ls_theta_names(self.joints))
         Gamma_beta = self.sized("Gamma_beta", Gamma_beta)
+        self.valve = valve_step_constants(nominal, self.dt, valve_k4, valve_k5, valve_filter, valve_bandwidth_error,
+                                          valve_eps)
         self.gains = OverparamGains(self.k1, self.K2, self.K3, self.Ks2, self.ks3,
                                     self.theta_gain("Gamma_theta", Gamma_theta, names) * on,
                                     gain("Gamma_beta", Gamma_beta, (n * (n + 1),), labels=betas) * on, self.dt,
                                     1.0 if (ls and adapt) else 0.0, rate, gate, est, self.lo, self.hi,
-                                    self.beta_lo, self.beta_hi)
+                                    self.beta_lo, self.beta_hi, self.valve)
 
     def reset(self, t, meas: Measurement):
         beta = np.clip(beta_of(self.theta0), self.beta_lo, self.beta_hi)
-        self.state = OverparamState(self.theta0.copy(), beta, estimator_state(self.theta0, self.gains.est))
+        self.state = OverparamState(self.theta0.copy(), beta, estimator_state(self.theta0, self.gains.est),
+                                    valve_step_state(self.gains.valve))
 
     @property
     def theta_hat(self):
@@ -384,7 +405,7 @@ def overparam_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     u = valve_command(Q0 + a / hyd.beta_e, P1, P2, x, hyd, hyd.u_max)
     copy_into(theta, integrate_projected(theta, theta_rate, g.lo, g.hi, g.dt))
     copy_into(beta, integrate_projected(beta, g.Gamma_beta * (phi3.T @ z3), g.beta_lo, g.beta_hi, g.dt))
-    return u
+    return valve_step(g.valve, state.valve, u, z3)
 
 
 @njit(cache=True)

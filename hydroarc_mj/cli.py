@@ -545,6 +545,9 @@ def _add_tune(sub) -> None:
     p.add_argument("--plant", nargs="+", default=[], metavar="FIELD=VALUE",
                    help="ArmParams fields of the training plant beyond its cases' (a TOML value each), e.g. "
                         "valve_bandwidth_hz=80 valve_damping=0.7: the 'tuned_valve' set is tuned so")
+    p.add_argument("--nominal", nargs="+", default=[], metavar="FIELD=VALUE",
+                   help="ArmParams fields the controller is told of in every training run (controller.nominal), "
+                        "e.g. valve_bandwidth_hz=80 valve_damping=0.7 for the valve-aware designs")
     _add_cluster_options(p)
     p.add_argument("--update", type=Path, default=None,
                    help="also merge the record into this gain file (controllers/tuned_gains.toml for the arm, "
@@ -553,19 +556,20 @@ def _add_tune(sub) -> None:
     p.set_defaults(func=_tune)
 
 
-def plant_fields(items) -> dict:
-    """``["valve_bandwidth_hz=80", ...]`` as {field: value} (TOML values), or a ValueError naming the item."""
+def plant_fields(items, option: str = "--plant") -> dict:
+    """``["valve_bandwidth_hz=80", ...]`` as {field: value} (TOML values), or a ValueError naming the option
+    and the item."""
     import tomllib
 
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise ValueError(f"--plant {item!r}: expected FIELD=VALUE")
+            raise ValueError(f"{option} {item!r}: expected FIELD=VALUE")
         try:
             out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
         except tomllib.TOMLDecodeError:
-            raise ValueError(f"--plant {item!r}: {value!r} is not a TOML value (a number or a list)") from None
+            raise ValueError(f"{option} {item!r}: {value!r} is not a TOML value (a number or a list)") from None
     return out
 
 
@@ -575,7 +579,8 @@ def _tune(args) -> int:
 
     try:
         plant = plant_fields(args.plant)
-        checked_space(args.controller, args.machine, plant)
+        told = plant_fields(args.nominal, "--nominal")
+        checked_space(args.controller, args.machine, plant, told)
     except (TuningError, ValueError) as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -585,7 +590,7 @@ def _tune(args) -> int:
     try:
         with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
             report = tune(args.controller, args.trials, args.out, args.seed, executor, command=command,
-                          machine=args.machine, plant=plant)
+                          machine=args.machine, plant=plant, nominal=told)
     except ExecutorError as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED

@@ -125,12 +125,24 @@ class NominalModel:
                    ids.joint_names, closed, ControlBounds(**machine.bounds()), machine.label())
 
 
-def nominal_model(params: ArmParams | None = None, machine: str | Machine | None = None) -> NominalModel:
+#: the plant-effect fields a controller may be told of (``controller.nominal`` in a scenario): its valve's spool
+NOMINAL_VALVE_FIELDS = ("valve_bandwidth_hz", "valve_damping", "valve_model")
+
+
+def nominal_model(params: ArmParams | None = None, machine: str | Machine | None = None,
+                  valve: dict | None = None) -> NominalModel:
     """The controllers' model: same MJCF and parameter file, payload left unknown, and the paper's
-    hydraulics (the optional plant effects of ``params`` are not told to the controllers)."""
+    hydraulics (the optional plant effects of ``params`` are not told to the controllers), but for
+    ``valve``: the spool the controller is told of (fields of :data:`NOMINAL_VALVE_FIELDS`; none: the ideal
+    valve), which a valve-aware law designs for (:mod:`controllers.valve_step`)."""
     machine = load_machine(machine)
-    return NominalModel.from_params((machine.params() if params is None else params).without_plant_effects(),
-                                    machine)
+    valve = dict(valve or {})
+    unknown = sorted(set(valve) - set(NOMINAL_VALVE_FIELDS))
+    if unknown:
+        raise ValueError(f"nominal valve: unknown field(s) {unknown}; a controller may be told of "
+                         f"{list(NOMINAL_VALVE_FIELDS)}")
+    params = (machine.params() if params is None else params).without_plant_effects()
+    return NominalModel.from_params(params.replace(**valve) if valve else params, machine)
 
 
 @njit(cache=True)
@@ -183,6 +195,9 @@ class Controller(abc.ABC):
     theta_names: tuple[str, ...] = ()
     #: the options ``hydroarc tune`` searches, each with its range (empty: not tunable)
     search_space: ClassVar[dict[str, Gain]] = {}
+    #: True for a law that designs for the spool it is told of (``nominal.params.valve_bandwidth_hz`` > 0,
+    #: from :func:`nominal_model`'s ``valve``); False: it takes the valve as ideal whatever it is told
+    valve_aware: ClassVar[bool] = False
 
     @classmethod
     def search_space_for(cls, nominal: NominalModel) -> dict[str, Gain]:

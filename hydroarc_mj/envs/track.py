@@ -196,7 +196,8 @@ class TrackEnv(gym.Env):
         self.joint_names = self.plant.joint_names
         self.n_joints = nj = self.plant.n
         self.motion = self.scenario.reference_motion()
-        self.nominal = nominal_model(self.scenario.nominal_params(), self.scenario.machine())
+        self.nominal = nominal_model(self.scenario.nominal_params(), self.scenario.machine(),
+                                     self.scenario.nominal_valve())
         self.n_samples = int(np.floor(self.motion_duration / self.control_dt + 1e-9)) + 1
         self.reference = reference_table(self.motion, self.n_samples, self.control_dt, nj)
         self.u_max = float(self.plant.params.u_max)

@@ -43,7 +43,7 @@ import numpy as np
 
 from hydroarc_mj.arm.machine import load_machine
 from hydroarc_mj.control import registry
-from hydroarc_mj.control.controller import Gain, nominal_model
+from hydroarc_mj.control.controller import NOMINAL_VALVE_FIELDS, Gain, nominal_model
 from hydroarc_mj.experiments.executor import run_safely
 from hydroarc_mj.run.cases import PAPER_CASES, PAPER_MACHINE, get_case, machine_cases
 from hydroarc_mj.run.result import ERROR_KEY, SATURATION_KEY, TV_KEY, geometric_mean
@@ -78,14 +78,16 @@ class Evaluation:
 
 
 # ------------------------------------------------------------------------------------------- search space
-def search_space(name: str, machine: str = PAPER_MACHINE) -> dict[str, Gain]:
+def search_space(name: str, machine: str = PAPER_MACHINE, nominal: dict | None = None) -> dict[str, Gain]:
     """Controller ``name``'s search space on ``machine`` (its ``search_space_for`` the machine's nominal
-    model, else its ``search_space``), or a TuningError when it states none."""
+    model, told of the valve fields of ``nominal``, else its ``search_space``), or a TuningError when it states
+    none."""
+    told = {k: v for k, v in (nominal or {}).items() if k in NOMINAL_VALVE_FIELDS}
     try:
         factory = registry.factory(name)
         sized = getattr(factory, "search_space_for", None)
-        if machine != PAPER_MACHINE and callable(sized):
-            space = dict(sized(nominal_model(machine=machine)) or {})
+        if (machine != PAPER_MACHINE or told) and callable(sized):
+            space = dict(sized(nominal_model(machine=machine, valve=told)) or {})
         else:
             space = dict(getattr(factory, "search_space", {}) or {})
     except ValueError as exc:
@@ -148,26 +150,30 @@ def _suggest(trial, space: dict[str, Gain]) -> dict:
 
 
 # ------------------------------------------------------------------------------------------- evaluation
-def training_scenarios(name: str, options: dict, machine: str = PAPER_MACHINE,
-                       plant: dict | None = None) -> list[tuple[tuple[str, str], object]]:
+def training_scenarios(name: str, options: dict, machine: str = PAPER_MACHINE, plant: dict | None = None,
+                       nominal: dict | None = None) -> list[tuple[tuple[str, str], object]]:
     """((case, "nominal" | "perturbed"), Scenario) of every run of a trial: the machine's training cases
     (the paper arm's three; another shipped machine's no_load, load and noise), their true plant with the
     ArmParams fields ``plant`` in place (a real valve, say; the controller's model is the true plant but for
-    what the case's ``controller.nominal`` says, as in any scenario)."""
+    what the case's ``controller.nominal`` says, as in any scenario) and the fields ``nominal`` in the
+    controller's ``controller.nominal`` (what it is told: the valve, for a valve-aware design)."""
     base = load_machine(machine).params()
     perturbed_plant = {"beta_e": base.beta_e * PERTURBED_BETA,
                        "kq1": (np.asarray(base.kq1) * PERTURBED_KQ).tolist(),
                        "kq2": (np.asarray(base.kq2) * PERTURBED_KQ).tolist()}
     believed = {"beta_e": base.beta_e, "kq1": list(base.kq1), "kq2": list(base.kq2)}
     out = []
+    told = dict(nominal or {})
     for case in training_cases(machine):
-        nominal = get_case(case, machine).override({"controller.name": name, "controller.gain_set": "paper",
+        scenario = get_case(case, machine).override({"controller.name": name, "controller.gain_set": "paper",
                                                     "controller.gains": options})
         if plant:
-            nominal = nominal.override({"plant.params": {**nominal.plant.params, **plant}})
-        out.append(((case, "nominal"), nominal))
-        perturbed = nominal.override({"plant.params": {**nominal.plant.params, **perturbed_plant},
-                                      "controller.nominal": {**nominal.controller.nominal, **believed}})
+            scenario = scenario.override({"plant.params": {**scenario.plant.params, **plant}})
+        if told:
+            scenario = scenario.override({"controller.nominal": {**scenario.controller.nominal, **told}})
+        out.append(((case, "nominal"), scenario))
+        perturbed = scenario.override({"plant.params": {**scenario.plant.params, **perturbed_plant},
+                                       "controller.nominal": {**scenario.controller.nominal, **believed}})
         out.append(((case, "perturbed"), perturbed))
     return out
 
@@ -226,9 +232,9 @@ def score(metrics: dict) -> Evaluation:
 
 
 def evaluate(name: str, options: dict, executor=None, machine: str = PAPER_MACHINE,
-             plant: dict | None = None) -> Evaluation:
+             plant: dict | None = None, nominal: dict | None = None) -> Evaluation:
     """Controller ``name`` with ``options`` on the training scenarios (on ``executor``, or here)."""
-    runs = training_scenarios(name, options, machine, plant)
+    runs = training_scenarios(name, options, machine, plant, nominal)
     results = map_runs([s for _, s in runs], executor)
     return score({key: m for (key, _), m in zip(runs, results)})
 
@@ -244,25 +250,30 @@ class TuningReport:
     files: list
 
 
-def checked_space(name: str, machine: str = PAPER_MACHINE, plant: dict | None = None) -> dict[str, Gain]:
+def checked_space(name: str, machine: str = PAPER_MACHINE, plant: dict | None = None,
+                  nominal: dict | None = None) -> dict[str, Gain]:
     """The controller's search space on ``machine``, after checking that the machine has the training cases and
-    that the training scenarios take ``plant`` (a TuningError or a ScenarioError naming what is wrong)."""
+    that the training scenarios take ``plant`` and ``nominal`` (a TuningError or a ScenarioError naming what
+    is wrong)."""
     training_cases(machine)
-    space = search_space(name, machine)
-    training_scenarios(name, paper_options(name, space, machine), machine, plant)
+    space = search_space(name, machine, nominal)
+    training_scenarios(name, paper_options(name, space, machine), machine, plant, nominal)
     return space
 
 
 def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str | None = None,
-         progress: bool = True, machine: str = PAPER_MACHINE, plant: dict | None = None) -> TuningReport:
+         progress: bool = True, machine: str = PAPER_MACHINE, plant: dict | None = None,
+         nominal: dict | None = None) -> TuningReport:
     """Tune controller ``name`` with ``trials`` trials (see the module docstring) on a shipped ``machine``'s
     training cases, their true plant with the ArmParams fields ``plant`` in place; ``executor`` where each
     trial's runs go (an :class:`~hydroarc_mj.experiments.executor.Executor`; None: in this process). A bad
-    ``plant`` field is a ScenarioError naming it, before any trial."""
+    ``plant`` field is a ScenarioError naming it, before any trial. ``nominal``: fields of the controller's
+    ``controller.nominal`` in every training run (what it is told, e.g. the valve for a valve-aware design)."""
     import optuna
 
     plant = dict(plant or {})
-    space = checked_space(name, machine, plant)
+    nominal = dict(nominal or {})
+    space = checked_space(name, machine, plant, nominal)
     if not (isinstance(trials, int) and trials >= 1):
         raise TuningError(f"trials must be an integer >= 1; got {trials!r}")
     out = Path(out)
@@ -276,7 +287,7 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
     for k in range(trials):
         trial = study.ask()
         options = _suggest(trial, space)
-        ev = evaluate(name, options, executor, machine, plant)
+        ev = evaluate(name, options, executor, machine, plant, nominal)
         for key in CONSTRAINTS:
             trial.set_constraint(key, ev.constraints[key])
         study.tell(trial, ev.objective)
@@ -303,6 +314,8 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
             best = {"machine": machine, **best}
         if plant:
             best["plant"] = plant      # what the training plant had beyond its cases (the record reproduces with it)
+        if nominal:
+            best["nominal"] = nominal  # what the controller was told beyond its cases
         files.append(write_record(name, best, out / f"{name}.toml"))
     return TuningReport(name, out, best, history, wall, files)
 

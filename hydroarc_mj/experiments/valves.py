@@ -1,15 +1,18 @@
 """The controllers with real valves (``hydroarc valves``): the paper's case 1 with a spool in the plant.
 
-The controllers' designs take the valve as ideal (the paper's assumption); the plant's spool is a second-order
-system of :data:`DAMPING` (``valve_bandwidth_hz``, :mod:`hydroarc_mj.arm.hydraulics`). Two gain sets are
-compared: "tuned" (tuned with the ideal valve) and "tuned_valve" (the same protocol with an 80 Hz, 0.7-damped
-spool in the training plant, ``controllers/tuned_valve_gains.toml``). Three outputs:
+The plant's spool is a second-order system of :data:`DAMPING` (``valve_bandwidth_hz``,
+:mod:`hydroarc_mj.arm.hydraulics`). Each controller runs in the variants of :data:`VARIANTS`: its ideal-valve design
+with the "tuned" gains (tuned with the ideal valve) and with the "tuned_valve" gains (the same protocol with an 80
+Hz, 0.7-damped spool in the training plant, ``controllers/tuned_valve_gains.toml``), and, for a law with a valve
+step (:attr:`~hydroarc_mj.control.controller.Controller.valve_aware`, :mod:`controllers.valve_step`), its
+valve-aware design told of the plant's spool with each set. Three outputs:
 
-* the table: case 1, every controller and gain set, the valve ideal and at :data:`TABLE_BANDWIDTHS`;
-* the held-out valves: plants no tuning saw (:data:`HELDOUT`: other bandwidths, deadband and delay together,
-  the excavator with its own valves), with the gain sets each controller has there;
+* the table: case 1, every controller and variant, the valve ideal and at :data:`TABLE_BANDWIDTHS`;
+* the held-out valves: plants no tuning saw (:data:`HELDOUT`: other bandwidths, a belief 20 % off the true
+  bandwidth, deadband and delay together, the excavator with its own valves), each with what the valve-aware
+  design is told;
 * the picture: the geometric mean over the joints of max|e| after 0.5 s against the bandwidth
-  (:data:`SWEEP_BANDWIDTHS`), every controller, both gain sets.
+  (:data:`SWEEP_BANDWIDTHS`), a panel per controller, a line per variant.
 
 The metric is the study's (max|e| after 0.5 s, per joint). Every run is an independent scenario on the one
 executor; a run that fails is a row with its failure, never a lost table.
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,51 +35,82 @@ from hydroarc_mj.run.result import ERROR_KEY
 DAMPING = 0.7
 CASE = "no_load"
 GAIN_SETS = ("tuned", "tuned_valve")
+
+
+class Variant(NamedTuple):
+    """A controller's design (valve-aware: told of the plant's spool) and gain set."""
+
+    aware: bool
+    gain_set: str
+
+    @property
+    def label(self) -> str:
+        return f"{'valve-aware' if self.aware else 'ideal-valve'}, {self.gain_set}"
+
+
+VARIANTS = (Variant(False, "tuned"), Variant(False, "tuned_valve"), Variant(True, "tuned"),
+            Variant(True, "tuned_valve"))
 TABLE_BANDWIDTHS = (0.0, 300.0, 150.0, 80.0)                      # [Hz]; 0 the ideal valve
 SWEEP_BANDWIDTHS = (20.0, 30.0, 50.0, 80.0, 120.0, 200.0, 300.0, 500.0, 1000.0)
-#: held-out plants: (label, machine, case, plant fields)
+
+
+def valve_fields(bandwidth: float, damping: float = DAMPING) -> dict:
+    """The spool fields of ``bandwidth`` Hz (0: the ideal valve, no field)."""
+    return {} if bandwidth == 0 else {"valve_bandwidth_hz": float(bandwidth), "valve_damping": float(damping)}
+
+
+#: held-out plants: (label, machine, case, plant fields, the spool the valve-aware design is told of)
 HELDOUT = (
-    ("50 Hz", "arm", CASE, {"valve_bandwidth_hz": 50.0, "valve_damping": DAMPING}),
-    ("120 Hz", "arm", CASE, {"valve_bandwidth_hz": 120.0, "valve_damping": DAMPING}),
-    ("80 Hz, damping 0.5", "arm", CASE, {"valve_bandwidth_hz": 80.0, "valve_damping": 0.5}),
+    ("50 Hz", "arm", CASE, valve_fields(50.0), valve_fields(50.0)),
+    ("120 Hz", "arm", CASE, valve_fields(120.0), valve_fields(120.0)),
+    ("80 Hz, damping 0.5", "arm", CASE, valve_fields(80.0, 0.5), valve_fields(80.0, 0.5)),
+    ("80 Hz believed 64 Hz", "arm", CASE, valve_fields(80.0), valve_fields(64.0)),
+    ("80 Hz believed 96 Hz", "arm", CASE, valve_fields(80.0), valve_fields(96.0)),
     ("80 Hz, deadband 0.05 V, delay 2 ms", "arm", CASE,
-     {"valve_bandwidth_hz": 80.0, "valve_damping": DAMPING, "valve_deadband": 0.05, "valve_delay": 2e-3}),
-    ("80 Hz, case 2 (payload)", "arm", "load", {"valve_bandwidth_hz": 80.0, "valve_damping": DAMPING}),
-    ("80 Hz, case 3 (noise)", "arm", "noise", {"valve_bandwidth_hz": 80.0, "valve_damping": DAMPING}),
-    ("excavator, its own valves (10 Hz, damping 1)", "excavator", CASE,
-     {"valve_bandwidth_hz": 10.0, "valve_damping": 1.0}),
+     {**valve_fields(80.0), "valve_deadband": 0.05, "valve_delay": 2e-3}, valve_fields(80.0)),
+    ("80 Hz, case 2 (payload)", "arm", "load", valve_fields(80.0), valve_fields(80.0)),
+    ("80 Hz, case 3 (noise)", "arm", "noise", valve_fields(80.0), valve_fields(80.0)),
+    ("excavator, its own valves (10 Hz, damping 1)", "excavator", CASE, valve_fields(10.0, 1.0),
+     valve_fields(10.0, 1.0)),
 )
-DOCS_TABLE, DOCS_HELDOUT = "valve-table", "valve-heldout"
+DOCS_TABLE, DOCS_HELDOUT, DOCS_README = "valve-table", "valve-heldout", "valve-readme"
 
 
-def valve_fields(bandwidth: float) -> dict:
-    """The plant fields of a spool of ``bandwidth`` Hz (0: the ideal valve, no field)."""
-    return {} if bandwidth == 0 else {"valve_bandwidth_hz": float(bandwidth), "valve_damping": DAMPING}
-
-
-def scenario(controller: str, gain_set: str, fields: dict, case: str = CASE, machine: str = "arm"):
-    """Case ``case`` of ``machine`` with ``controller`` on ``gain_set`` and the plant fields ``fields``."""
+def scenario(controller: str, gain_set: str, fields: dict, case: str = CASE, machine: str = "arm",
+             told: dict | None = None):
+    """Case ``case`` of ``machine`` with ``controller`` on ``gain_set``, the plant fields ``fields`` and the spool
+    fields ``told`` in the controller's nominal model (none: it is told nothing, the ideal valve)."""
     base = get_case(case, machine)
     sc = case_scenario(base, controller, gains=gain_set)
-    return sc.override({"plant.params": {**sc.plant.params, **fields}}) if fields else sc
+    if fields:
+        sc = sc.override({"plant.params": {**sc.plant.params, **fields}})
+    if told:
+        sc = sc.override({"controller.nominal": {**sc.controller.nominal, **told}})
+    return sc
 
 
-def has_set(controller: str, gain_set: str, machine: str = "arm") -> bool:
-    return gain_set in registry.gain_sets(controller, machine)
+def has_variant(controller: str, v: Variant, machine: str = "arm") -> bool:
+    """Whether ``controller`` has gain set ``v.gain_set`` on ``machine`` and, for a valve-aware variant, a valve
+    step."""
+    if v.aware and not getattr(registry.factory(controller), "valve_aware", False):
+        return False
+    return v.gain_set in registry.gain_sets(controller, machine)
 
 
 def jobs(controllers) -> list:
-    """Every run: (kind, label, controller, gain set) -> scenario."""
+    """Every run: (kind, label, controller, variant) -> scenario."""
     out = {}
     for c in controllers:
-        for g in GAIN_SETS:
-            if not has_set(c, g):
+        for v in VARIANTS:
+            if not has_variant(c, v):
                 continue
             for bw in sorted(set(TABLE_BANDWIDTHS) | set(SWEEP_BANDWIDTHS)):
-                out["sweep", bw, c, g] = scenario(c, g, valve_fields(bw))
-            for label, machine, case, fields in HELDOUT:
-                if has_set(c, g, machine):
-                    out["heldout", label, c, g] = scenario(c, g, fields, case, machine)
+                out["sweep", bw, c, v] = scenario(c, v.gain_set, valve_fields(bw),
+                                                  told=valve_fields(bw) if v.aware else None)
+            for label, machine, case, fields, told in HELDOUT:
+                if has_variant(c, v, machine):
+                    out["heldout", label, c, v] = scenario(c, v.gain_set, fields, case, machine,
+                                                           told if v.aware else None)
     return out
 
 
@@ -88,7 +123,7 @@ def run_one(sc) -> dict:
 
 
 def measure(executor=None, controllers=None) -> dict:
-    """{(kind, label, controller, gain set): {"error", "failure"}} for every run of :func:`jobs`."""
+    """{(kind, label, controller, variant): {"error", "failure"}} for every run of :func:`jobs`."""
     controllers = list(controllers or registry.builtin_names())
     work = jobs(controllers)
     keys = list(work)
@@ -108,24 +143,48 @@ def cell(r: dict | None) -> str:
 
 
 def table(res: dict, controllers) -> str:
-    """Case 1, max|e| after 0.5 s per joint [mrad]: a row per valve, a column per controller and gain set."""
-    cols = [(c, g) for c in controllers for g in GAIN_SETS if has_set(c, g)]
-    head = "| valve | " + " | ".join(f"{c} ({g})" for c, g in cols) + " |"
-    lines = [head, "|---" * (len(cols) + 1) + "|"]
-    for bw in TABLE_BANDWIDTHS:
-        label = "ideal" if bw == 0 else f"{bw:g} Hz"
-        lines.append(f"| {label} | " + " | ".join(cell(res.get(("sweep", bw, c, g))) for c, g in cols) + " |")
+    """Case 1, max|e| after 0.5 s per joint [mrad]: a row per controller and variant, a column per valve."""
+    labels = ["ideal" if bw == 0 else f"{bw:g} Hz" for bw in TABLE_BANDWIDTHS]
+    lines = ["| controller | design, gains | " + " | ".join(labels) + " |", "|---" * (len(labels) + 2) + "|"]
+    for c in controllers:
+        for v in VARIANTS:
+            row = [res.get(("sweep", bw, c, v)) for bw in TABLE_BANDWIDTHS]
+            if any(r is not None for r in row):
+                lines.append(f"| {c} | {v.label} | " + " | ".join(cell(r) for r in row) + " |")
     return "\n".join(lines) + "\n"
 
 
 def heldout_table(res: dict, controllers) -> str:
-    """The held-out plants, max|e| after 0.5 s per joint [mrad], tuned against tuned_valve."""
-    lines = ["| plant | controller | tuned | tuned_valve |", "|---|---|---|---|"]
-    for label, _, _, _ in HELDOUT:
+    """The held-out plants, max|e| after 0.5 s per joint [mrad], a column per variant."""
+    lines = ["| plant | controller | " + " | ".join(v.label for v in VARIANTS) + " |",
+             "|---" * (len(VARIANTS) + 2) + "|"]
+    for label, _, _, _, _ in HELDOUT:
         for c in controllers:
-            row = [res.get(("heldout", label, c, g)) for g in GAIN_SETS]
+            row = [res.get(("heldout", label, c, v)) for v in VARIANTS]
             if any(r is not None for r in row):
-                lines.append(f"| {label} | {c} | {cell(row[0])} | {cell(row[1])} |")
+                lines.append(f"| {label} | {c} | " + " | ".join(cell(r) for r in row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def realistic(controller: str) -> Variant:
+    """The variant a user with a real valve runs: the valve-aware design where the law has a valve step, else the
+    ideal-valve one; with the tuned_valve gains where it has them, else the tuned ones."""
+    for v in (VARIANTS[3], VARIANTS[2], VARIANTS[1], VARIANTS[0]):
+        if has_variant(controller, v):
+            return v
+    return VARIANTS[0]
+
+
+def readme_table(res: dict, controllers) -> str:
+    """The README's realistic-valve columns: case 1, max|e| after 0.5 s per joint [mrad], the ideal valve (tuned
+    gains), an 80 Hz valve with the same, and an 80 Hz valve with the controller's :func:`realistic` variant."""
+    lines = ["| controller | ideal valve (tuned) | 80 Hz valve, ideal-valve design (tuned) | 80 Hz valve, "
+             "for the valve | which |", "|---|---|---|---|---|"]
+    for c in controllers:
+        v = realistic(c)
+        lines.append(f"| {c} | {cell(res.get(('sweep', 0.0, c, VARIANTS[0])))} "
+                     f"| {cell(res.get(('sweep', 80.0, c, VARIANTS[0])))} | {cell(res.get(('sweep', 80.0, c, v)))} "
+                     f"| {v.label} |")
     return "\n".join(lines) + "\n"
 
 
@@ -136,27 +195,28 @@ def geometric(r: dict | None) -> float:
 
 
 def figure(res: dict, controllers, path) -> Path:
-    """max|e| after 0.5 s (geometric mean over joints) against the valve bandwidth, both gain sets
-    (:func:`hydroarc_mj.reports.figures.valve_bandwidth`)."""
+    """max|e| after 0.5 s (geometric mean over joints) against the valve bandwidth, a panel per controller and a
+    line per variant (:func:`hydroarc_mj.reports.figures.valve_bandwidth`)."""
     from hydroarc_mj.reports.figures import valve_bandwidth
 
-    curves = [dict(label=f"{c} ({g})", bandwidths=list(SWEEP_BANDWIDTHS), colour=k, dashed=g != "tuned",
-                   error=[1e3 * geometric(res.get(("sweep", bw, c, g))) for bw in SWEEP_BANDWIDTHS],
-                   ideal=1e3 * geometric(res.get(("sweep", 0.0, c, g))))
-              for k, c in enumerate(controllers) for g in GAIN_SETS if has_set(c, g)]
-    return valve_bandwidth(curves, path)
+    panels = {c: [dict(label=v.label, bandwidths=list(SWEEP_BANDWIDTHS), colour=k,
+                       error=[1e3 * geometric(res.get(("sweep", bw, c, v))) for bw in SWEEP_BANDWIDTHS],
+                       ideal=1e3 * geometric(res.get(("sweep", 0.0, c, v))))
+                  for k, v in enumerate(VARIANTS) if has_variant(c, v)]
+              for c in controllers}
+    return valve_bandwidth(panels, path)
 
 
 def run_valves(out, executor=None, docs=None) -> dict:
     """``hydroarc valves``: measure, write DIR/valves.md, valves.json and valve_bandwidth.png, and with ``docs``
-    (a folder) the two tables into its valve-table and valve-heldout blocks and the figure into its docs/."""
+    (a folder) the tables into its valve-table, valve-heldout and valve-readme blocks and the figure into its docs/."""
     import json
     import shutil
 
     from hydroarc_mj.reports.docs_tables import check_block, write_block
 
     if docs is not None:
-        for block in (DOCS_TABLE, DOCS_HELDOUT):
+        for block in (DOCS_TABLE, DOCS_HELDOUT, DOCS_README):
             check_block(Path(docs), block)
     controllers = list(registry.builtin_names())
     res = measure(executor, controllers)
@@ -164,11 +224,13 @@ def run_valves(out, executor=None, docs=None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t1, t2 = table(res, controllers), heldout_table(res, controllers)
     (out / "valves.md").write_text("# Controllers with real valves\n\n## Case 1\n\n" + t1 + "\n## Held out\n\n" + t2)
-    (out / "valves.json").write_text(json.dumps([{"kind": k[0], "label": k[1], "controller": k[2], "gain_set": k[3],
-                                                  **v} for k, v in res.items()], indent=1))
+    (out / "valves.json").write_text(json.dumps([{"kind": k[0], "label": k[1], "controller": k[2],
+                                                  "valve_aware": k[3].aware, "gain_set": k[3].gain_set, **v}
+                                                 for k, v in res.items()], indent=1))
     fig = figure(res, controllers, out / "valve_bandwidth.png")
     if docs is not None:
         write_block(Path(docs), DOCS_TABLE, t1)
         write_block(Path(docs), DOCS_HELDOUT, t2)
+        write_block(Path(docs), DOCS_README, readme_table(res, controllers))
         shutil.copy(fig, Path(docs) / "docs" / "valve_bandwidth.png")
     return res

@@ -263,21 +263,29 @@ def learning_curve(history: list[dict], path, baseline: dict | None = None) -> P
     return _save(fig, path)
 
 
-def valve_bandwidth(curves: list[dict], path) -> Path:
-    """Error against valve bandwidth (:mod:`hydroarc_mj.experiments.valves`): per curve (label, bandwidths [Hz],
-    error [mrad], ideal [mrad], colour index, dashed), the error as a line and the same gains with the ideal valve
-    as a thin horizontal one."""
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for c in curves:
-        colour = f"C{c['colour']}"
-        ax.plot(c["bandwidths"], c["error"], "--" if c["dashed"] else "-", color=colour, marker="o", ms=3,
-                label=c["label"])
-        ax.axhline(c["ideal"], color=colour, lw=0.6, ls="-." if c["dashed"] else ":")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("valve bandwidth [Hz] (second order, damping 0.7)")
-    ax.set_ylabel("max|e| after 0.5 s, geometric mean over joints [mrad]")
-    ax.set_title("case 1 with a real valve; thin lines: the same gains with the ideal valve", fontsize=9)
-    ax.legend(fontsize=6, ncol=2)
+def valve_bandwidth(panels: dict[str, list[dict]], path) -> Path:
+    """Error against valve bandwidth (:mod:`hydroarc_mj.experiments.valves`): a panel per controller, per curve
+    (label, bandwidths [Hz], error [mrad], ideal [mrad], colour index) the error as a line and the same variant
+    with the ideal valve as a thin dotted one."""
+    names = list(panels)
+    cols = min(3, len(names))
+    rows = -(-len(names) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 3.2 * rows), sharex=True, sharey=True, squeeze=False)
+    for ax, name in zip(axes.flat, names):
+        for c in panels[name]:
+            colour = f"C{c['colour']}"
+            ax.plot(c["bandwidths"], c["error"], "-", color=colour, marker="o", ms=3, label=c["label"])
+            ax.axhline(c["ideal"], color=colour, lw=0.6, ls=":")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(name, fontsize=9)
+        ax.legend(fontsize=6)
+    for ax in axes.flat[len(names):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("valve bandwidth [Hz] (damping 0.7)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("max|e| after 0.5 s, geo. mean [mrad]")
+    fig.suptitle("case 1 with a real valve; dotted: the same design and gains with the ideal valve", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)

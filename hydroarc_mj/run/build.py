@@ -117,6 +117,6 @@ def scenario_controller(scenario: Scenario, name: str | None = None):
         raise ScenarioError(("controller", "name"), f"required: the controller to run (registered: {registry.names()})")
     machine = scenario.machine()
     gain_set, options = controller_options(name, spec.gain_set, gains, machine.label())
-    ctrl = registry.make_controller(name, nominal_model(scenario.nominal_params(), machine), scenario.control_dt,
-                                    **options)
+    nominal = nominal_model(scenario.nominal_params(), machine, scenario.nominal_valve())
+    ctrl = registry.make_controller(name, nominal, scenario.control_dt, **options)
     return ctrl, gain_set, options

@@ -28,6 +28,7 @@ outside and which controller runs it; every field is optional (the defaults are 
     gain_set = "paper"             # "tuned" (the default where the controller has one) or "paper"
     gains = { K2 = [620, 500, 480] }   # single options over the gain set
     nominal = { beta_e = 2.7148e8 }   # what the controller believes, where it differs from the true arm
+                                      # (of the plant effects, only the valve's spool is told: nominal_valve)
 
 A run needs a controller name; a file may leave it out when whoever runs it names one (``hydroarc run
 FILE --controller NAME``, the study, a sweep's ``controllers``). The lists of things are not retyped
@@ -62,6 +63,7 @@ from hydroarc_mj.arm.machine import DEFAULT_MACHINE, Machine, load_machine, ship
 from hydroarc_mj.arm.model import DEFAULT_INTEGRATOR, INTEGRATORS, MAX_PAYLOAD
 from hydroarc_mj.arm.params import ArmParams, field_names
 from hydroarc_mj.control import registry
+from hydroarc_mj.control.controller import NOMINAL_VALVE_FIELDS
 from hydroarc_mj.run.motion import ReferenceMotion
 from hydroarc_mj.run.simulate import CONTROL_DT, substeps
 
@@ -359,6 +361,11 @@ class Scenario(StrictTable):
     def nominal_params(self) -> ArmParams:
         """What the controller believes: the true arm with ``controller.nominal`` in place."""
         return self.plant_params().replace(**self.controller.nominal)
+
+    def nominal_valve(self) -> dict:
+        """The valve the controller is told of: the spool fields ``controller.nominal`` gives (none: the
+        ideal valve, whatever the plant's; :data:`~hydroarc_mj.control.controller.NOMINAL_VALVE_FIELDS`)."""
+        return {k: v for k, v in self.controller.nominal.items() if k in NOMINAL_VALVE_FIELDS}
 
     def reference_motion(self) -> ReferenceMotion:
         values = self.motion.model_dump()

@@ -55,7 +55,8 @@ def test_model_acceleration_form_chatters_at_these_gains():
 
 
 def test_options():
-    assert option_names("backstepping") == ("k1", "K2", "K3", "theta", "acceleration")
+    assert option_names("backstepping") == ("k1", "K2", "K3", "theta", "acceleration", "valve_k4", "valve_k5",
+                                            "valve_filter", "valve_bandwidth_error", "valve_eps")
     nominal = nominal_model()
     with pytest.raises(ValueError, match=r"K2 must have shape \(3,\)"):
         make_controller("backstepping", nominal, 1e-3, K2=(1.0, 2.0))

@@ -81,7 +81,8 @@ def assert_reproduces(name: str, record: dict, machine: str = "arm") -> None:
     """A committed tuning record, evaluated again on its machine's training cases (with the plant fields it
     trained with): its objective and constraints (to 1e-9), feasible, under the paper arm's trial budget, no
     worse than feasible paper gains."""
-    ev = tuning.evaluate(name, dict(record["gains"]), machine=machine, plant=record.get("plant"))
+    ev = tuning.evaluate(name, dict(record["gains"]), machine=machine, plant=record.get("plant"),
+                         nominal=record.get("nominal"))
     assert ev.objective == pytest.approx(record["objective"], rel=1e-9, abs=0)
     for key, value in record["constraints"].items():
         assert ev.constraints[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
@@ -95,11 +96,17 @@ VALVE_TUNED = sorted(tuned_records("arm", "tuned_valve"))
 
 @pytest.mark.parametrize("name", VALVE_TUNED)
 def test_the_valve_tuned_gains_reproduce_their_recorded_objective(name):
-    """controllers/tuned_valve_gains.toml: tuned with an 80 Hz, 0.7-damped spool in the training plant; each
-    record names that plant and reproduces its objective and constraints on it."""
+    """controllers/tuned_valve_gains.toml: tuned with an 80 Hz, 0.7-damped spool in the training plant (a valve-aware
+    law told of it or not, controllers/valve_step.py); each record names that plant (and what the law was told) and
+    reproduces its objective and constraints on it."""
     record = tuned_records("arm", "tuned_valve")[name]
-    assert record["plant"] == {"valve_bandwidth_hz": 80, "valve_damping": 0.7}
+    valve = {"valve_bandwidth_hz": 80, "valve_damping": 0.7}
+    assert record["plant"] == valve
     assert "--plant valve_bandwidth_hz=80 valve_damping=0.7" in record["command"]
+    if "nominal" in record:     # tuned told of the spool: a valve-aware law, its valve step searched with the gains
+        assert registry.factory(name).valve_aware
+        assert record["nominal"] == valve and "--nominal valve_bandwidth_hz=80 valve_damping=0.7" in record["command"]
+        assert {"valve_filter", "valve_k4", "valve_k5", "valve_bandwidth_error"} <= set(record["gains"])
     assert_reproduces(name, record)
 
 
@@ -111,14 +118,26 @@ def test_the_valve_tuned_set_is_a_gain_set_of_the_controllers_it_has():
         assert set(registry.gain_sets(name)) == expected, name
 
 
-def test_a_bad_plant_field_for_tuning_is_named(tmp_path, capsys):
-    code = cli.main(["tune", "--controller", "pid", "--trials", "1", "--out", str(tmp_path / "t"), "--plant",
-                     "valve_bandwidth=80"])
-    assert code == 2 and "plant.params.valve_bandwidth: unknown parameter" in capsys.readouterr().err
-    code = cli.main(["tune", "--controller", "pid", "--trials", "1", "--out", str(tmp_path / "t"), "--plant",
-                     "valve_bandwidth_hz"])
-    assert code == 2 and "expected FIELD=VALUE" in capsys.readouterr().err
+@pytest.mark.parametrize("option, key", [("--plant", "plant.params"), ("--nominal", "controller.nominal")])
+def test_a_bad_plant_or_nominal_field_for_tuning_is_named(tmp_path, capsys, option, key):
+    tune = ["tune", "--controller", "observer", "--trials", "1", "--out", str(tmp_path / "t"), option]
+    assert cli.main(tune + ["valve_bandwith_hz=80"]) == 2
+    assert f"{key}.valve_bandwith_hz: unknown parameter" in capsys.readouterr().err
+    assert cli.main(tune + ["valve_bandwidth_hz"]) == 2
+    assert f"{option} 'valve_bandwidth_hz': expected FIELD=VALUE" in capsys.readouterr().err
     assert not (tmp_path / "t").exists()
+
+
+def test_a_tuning_told_of_a_valve_searches_the_valve_step():
+    """Told of a valve, a valve-aware law's search space gains the valve step's options (PID's does not), and every
+    training run tells the controller of it."""
+    told = {"valve_bandwidth_hz": 80, "valve_damping": 0.7}
+    space = tuning.search_space("observer", nominal=told)
+    assert {"valve_filter", "valve_k4", "valve_k5", "valve_bandwidth_error"} <= set(space)
+    assert "valve_filter" not in tuning.search_space("observer")
+    assert "valve_filter" not in tuning.search_space("pid", nominal=told)
+    runs = tuning.training_scenarios("observer", tuning.paper_options("observer", space), nominal=told)
+    assert all(sc.nominal_valve() == told for _, sc in runs)
 
 
 EXCAVATOR_TUNED = sorted(tuned_records("excavator"))

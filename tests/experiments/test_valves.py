@@ -30,12 +30,44 @@ def test_an_80_hz_valve_costs_the_pid_its_stick():
 
 
 def test_the_tables_name_every_row_and_a_failure():
-    res = {("sweep", bw, "pid", g): {"error": [1e-3, 2e-3, 3e-3], "failure": None}
-           for bw in valves.TABLE_BANDWIDTHS for g in valves.GAIN_SETS}
-    res["sweep", 80.0, "pid", "tuned_valve"] = {"error": [], "failure": "diverged at t = 1.2 s"}
+    ideal, valve = valves.VARIANTS[0], valves.VARIANTS[1]
+    res = {("sweep", bw, "pid", v): {"error": [1e-3, 2e-3, 3e-3], "failure": None}
+           for bw in valves.TABLE_BANDWIDTHS for v in (ideal, valve)}
+    res["sweep", 80.0, "pid", valve] = {"error": [], "failure": "diverged at t = 1.2 s"}
     text = valves.table(res, ["pid"])
-    assert "| ideal | 1, 2, 3 | 1, 2, 3 |" in text and "| 80 Hz | 1, 2, 3 | failed (diverged at t = 1.2 s) |" in text
-    assert np.isnan(valves.geometric(res["sweep", 80.0, "pid", "tuned_valve"]))
+    assert "| pid | ideal-valve, tuned | 1, 2, 3 | 1, 2, 3 | 1, 2, 3 | 1, 2, 3 |" in text
+    assert "| pid | ideal-valve, tuned_valve | 1, 2, 3 | 1, 2, 3 | 1, 2, 3 | failed (diverged at t = 1.2 s) |" in text
+    assert "valve-aware" not in text     # no row for a variant that did not run
+    assert np.isnan(valves.geometric(res["sweep", 80.0, "pid", valve]))
+
+
+def test_the_valve_aware_variants_tell_the_controller_the_plants_spool():
+    """The valve-aware runs put the plant's spool (or the held-out belief) in controller.nominal, the others
+    nothing; PID, with no valve step, has no valve-aware variant."""
+    work = valves.jobs(["observer", "pid"])
+    aware = [k for k in work if k[3].aware]
+    assert aware and all(k[2] == "observer" for k in aware)
+    for key, sc in work.items():
+        told = sc.nominal_valve()
+        if not key[3].aware or (key[0] == "sweep" and key[1] == 0.0):
+            assert told == {}, key
+        elif key[0] == "sweep":
+            assert told == valves.valve_fields(key[1]) == {k: sc.plant.params[k] for k in told}, key
+    k = ("heldout", "80 Hz believed 64 Hz", "observer", valves.Variant(True, "tuned"))
+    assert work[k].nominal_valve()["valve_bandwidth_hz"] == 64.0 and work[k].plant.params["valve_bandwidth_hz"] == 80.0
+
+
+def test_the_valve_aware_observer_recovers_its_ideal_valve_error_at_80_hz():
+    """Case 1, tuned gains (not retuned): the ideal-valve design at 80 Hz measured (0.925, 2.63, 7.83) mrad, the
+    valve-aware one (0.059, 0.0186, 0.0126), its ideal-valve error (0.0597, 0.019, 0.0133) within 2 % (15.7, 141 and
+    623x better than the ideal-valve design); bounds: within 1.5x of the ideal valve's error and 10x better than the
+    ideal-valve design on every joint."""
+    fields = valves.valve_fields(80.0)
+    ideal = valves.run_one(valves.scenario("observer", "tuned", {}))
+    unaware = valves.run_one(valves.scenario("observer", "tuned", fields))
+    aware = valves.run_one(valves.scenario("observer", "tuned", fields, told=fields))
+    e0, e1, e2 = (np.array(r["error"]) for r in (ideal, unaware, aware))
+    assert np.all(e2 < 1.5 * e0) and np.all(e2 < e1 / 10), (e0, e1, e2)
 
 
 def test_the_command_names_a_missing_docs_block_before_running(tmp_path, capsys):
