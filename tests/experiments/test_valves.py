@@ -77,3 +77,18 @@ def test_the_command_names_a_missing_docs_block_before_running(tmp_path, capsys)
     code = cli.main(["valves", "--out", str(tmp_path / "out"), "--serial", "--docs", str(tmp_path)])
     assert code == 2 and "valve-table" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_real_valve_example_holds_with_noise():
+    """scenarios/examples/observer-real-valve.toml (case 3, an 80 Hz valve, the observer told of it, hand-set
+    gains): measured 0.190, 0.341, 0.268 mrad; the same gains not told of the valve 0.204, 0.857, 3.64 mrad. Bounds:
+    1.5x the measured error per joint, and the stick 5x better than not told."""
+    from pathlib import Path
+
+    from hydroarc_mj.run.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).parents[2] / "scenarios" / "examples" / "observer-real-valve.toml")
+    told = np.array(valves.run_one(sc)["error"])
+    untold = np.array(valves.run_one(sc.override({"controller.nominal": {}}))["error"])
+    assert np.all(told < 1.5 * np.array([0.190e-3, 0.341e-3, 0.268e-3])), told
+    assert told[2] < untold[2] / 5, (told, untold)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -294,3 +295,17 @@ def test_same_seed_same_run_other_seed_other_run():
     for name in LOG_ARRAYS:
         assert np.array_equal(getattr(runs[0], name), getattr(runs[1], name)), name
     assert not np.array_equal(runs[0].q, runs[2].q) and not np.array_equal(runs[0].u, runs[2].u)
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[2] / "scenarios" / "examples").glob("*.toml")),
+                         ids=lambda p: p.name)
+def test_every_example_file_loads(path):
+    """The examples the docs point users to stay valid: a sweep file (it names a base) as a sweep, else a scenario."""
+    import tomllib
+
+    from hydroarc_mj.experiments.sweep import load_sweep
+
+    if "base" in tomllib.loads(path.read_text()):
+        assert load_sweep(path).runs
+    else:
+        assert load_scenario(path).name == path.stem
