@@ -18,12 +18,16 @@ stepped over the controller period by the plant's exact zero-order-hold transiti
 z4' = -k4 z4 and z5' = -k5 z5 - (what the step-3 error leaves); x^_v then follows x_d and u is the spool
 model's inverse, u = x_d + x_d'/w (first order), x_d + 2 zeta x_d'/w + x_d''/w^2 (second order), at
 the frequencies below the derivative filters. The derivatives x_d' and z_d' are the backward differences
-over one period, low-passed with time constant ``filter_s`` (dynamic surface control's filter, which
-keeps the second difference of noisy measurements out of the command).
+over one period, low-passed with time constant ``valve_filter`` (dynamic surface control's filter, which
+keeps the second difference of noisy measurements out of the command). The lead costs noise: white noise on x_d
+leaves the step 29 times larger with the defaults; a tuning told of the valve searches the filter and the two
+rates (:data:`VALVE_SEARCH_SPACE`) to trade the two. Sampled at dt, k4 and k5 are capped at 1/dt and 2/dt (the
+sampled spool loop then stays inside the unit circle), and a nominal spool faster than w dt = 2 is taken as ideal
+(it settles within about a period).
 
 The bandwidth is uncertain (a relative error |w_true / w - 1| <= ``bandwidth_error``): the true spool
-then leaves the model by e = x_v - x^_v with |e| <= bandwidth_error |u - x^_v| over the last period (first
-order; the second order's bound has the same form), a load flow (dQ_L/du) e that step 2 does not know.
+then leaves the model by e = x_v - x^_v with |e| <= bandwidth_error / (1 - bandwidth_error) sup|u - x^_v|
+(first order; the second order's bound has the same form), a load flow (dQ_L/du) e that step 2 does not know.
 The robust term takes it on in step 2's own error z3 = P_L - P_Ld:
     x_d <- x_d - bandwidth_error |u_prev - x^_v| tanh(z3 / eps3),
 which opposes the flow error wherever |z3| >> eps3 [N] (a smooth sign: no switching at z3 = 0).
@@ -48,8 +52,8 @@ from hydroarc_mj.control.controller import Gain
 VALVE_STEP_DEFAULTS = dict(valve_k4=1.0, valve_k5=4.0, valve_filter=1e-3, valve_bandwidth_error=0.2,
                            valve_eps=0.01)
 #: what a tuning searches of the valve step where the controller is told of a valve (:func:`valve_space`): the
-#: derivative filter (it trades the spool inverse's lead against the sensor noise it amplifies), the z5 rate and
-#: the robust term's bandwidth error
+#: derivative filter and the two rates (they trade the spool inverse's lead against the sensor noise it
+#: amplifies) and the robust term's bandwidth error
 VALVE_SEARCH_SPACE = dict(valve_filter=Gain(5e-4, 2e-2), valve_k4=Gain(0.2, 1.5), valve_k5=Gain(1.0, 6.0),
                           valve_bandwidth_error=Gain(0.0, 0.5, log=False))
 
