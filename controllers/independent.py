@@ -31,7 +31,14 @@ Step 2.  z3 = P_L - P_Ld,  dP_L/dt = beta_e (Q_L - (A1^2/V1 + A2^2/V2) xd),
     dP_Ldc = dP_Ld/dq qd + dP_Ld/dqd qdd^ + dP_Ld/dt + dP_Ld/dtheta^ dtheta^/dt,
     qdd^ = (x' P_L - d^)/J^ is the 1-DOF model's acceleration estimate (the ignored coupling makes
     it wrong: this is where the independent ARC loses against the coordinated ones), and
-    dP_Ldu = dP_Ld/dqd (qdd - qdd^) is left to the robust term.
+    dP_Ldu = dP_Ld/dqd (qdd - qdd^) is left to the robust term. ``acceleration="reference"`` takes qdd^ =
+    qdd_r instead (as the backstepping's default): qdd^ from the measured P_L closes the loop dP_Ld/dqd x'/J^ P_L
+    (rate k1 + k2/J^) through the valve, which an 80 Hz spool's lag destabilises (docs/valves.md). The reference
+    form leaves dP_Ld/dqd (qdd - qdd_r) in z3's equation; per joint, coupling left out, the (z2, z3) loop then has
+    the characteristic polynomial s^2 + (k3 + ks3 - k1) s + ... (as the backstepping's, module docstring there):
+    stable only for k3 + ks3 > k1. By default (``acceleration=None``) a joint takes the reference form where the
+    nominal model has a valve and its k3 + ks3 > k1, else the model form (without a valve: the model form, as
+    before).
     Q_Ld = (A1^2/V1 + A2^2/V2) xd + (1/beta_e) (dP_Ldc - x' z2 - (k3 + ks3) z3)
     With V3 = V2 + z3^2/2:  dV3/dt <= -k2 z2^2 - k3 z3^2 + eps2 + z3 (-ks3 z3 - dP_Ldu),
     so the robust part -(ks3/beta_e) z3 satisfies condition i with eps3 = h3^2/(4 ks3),
@@ -103,6 +110,7 @@ from .valve_step import (
 
 THETA_NAMES = ("J_swing", "J_boom", "J_stick", "d_swing", "d_boom", "d_stick")
 J_REGRESSORS = ("delayed", "measured")   # the qd of the J regressor's qdd_r: the previous sample's or this one's
+ACCELERATIONS = ("model", "reference")   # what dP_Ld/dt is taken along: qdd^ at the measured P_L, or qdd_r
 DEFAULT_J_SETTLE = 1.0   # [s] T of the decreasing J rates gamma_J / (1 + t/T) (module docstring)
 # Default gains: k1 and the totals k2 + ks2, k3 + ks3 are the paper's observer-based ARC set
 # (k1 = 200, K2 = K3 = diag[310, 250, 240]), split into a linear and a robust part. Tried on the
@@ -225,6 +233,7 @@ class IndependentGains(NamedTuple):
     comp_scale: float       # 1: model compensation J^ qdd_r + d^ in P_Ld; 0: dropped (ablation)
     dt: float               # controller period [s]
     delayed: bool           # the J regressor from the previous sample's qd (j_regressor="delayed")
+    model_accel: np.ndarray  # (n,) 1: qdd^ the 1-DOF model's at the measured P_L; 0: qdd_r (the reference form)
     j_settle: float         # T [s] of the J rates gamma_J / (1 + t/T); inf: constant rates
     valve: ValveStep        # the spool step (order 0 where the nominal valve is ideal)
 
@@ -269,7 +278,10 @@ def independent_step(fit, hyd, g, state, q, qd, P1, P2, ref):
                                                        ref[3, i], J, d, xp[i], xpp[i], k1, k2[i])
         P_Ld[i] = P
         # 1-DOF model acceleration estimate, with the (uncompensated) estimates themselves
-        qdd_hat = (xp[i] * PL[i] - theta[n + i]) / theta[i]
+        if g.model_accel[i] > 0.0:
+            qdd_hat = (xp[i] * PL[i] - theta[n + i]) / theta[i]
+        else:
+            qdd_hat = ref[2, i] - k1 * (qd[i] - ref[1, i])
         dPc[i] = (dq_ * qd[i] + dqd_ * qdd_hat + dt_
                   + comp_scale * (dJ * th_rate[i] + dd * th_rate[n + i]))
     z3 = PL - P_Ld
@@ -358,7 +370,9 @@ class IndependentARC(CommittedGains, JointOptions, Controller):
     valve; k1 [1/s]; k2, ks2 [N m s/rad] (linear and robust z2 gains); k3, ks3 [1/s] (each one number or one per
     joint); gamma (2 n,) adaptation rates for [J (n), d (n)] (n = 3 on the paper arm); adapt (False
     freezes every estimate at its start value, as the coordinated ARCs' option of that name does);
-    model_compensation (False drops J^ qdd_r + d^ from P_Ld);
+    model_compensation (False drops J^ qdd_r + d^ from P_Ld); acceleration ("model", the 1-DOF model's at the
+    measured P_L, or "reference", qdd_r; default "model", "reference" where the nominal model has a valve) along
+    which dP_Ld/dt is taken;
     j_regressor ("delayed" or "measured") and j_settle [s] (inf: constant J rates), the inertia law under
     noise (module docstring).
     The adaptation bounds and the initial estimate are set at the start pose (the first sample's q_d).
@@ -402,6 +416,7 @@ class IndependentARC(CommittedGains, JointOptions, Controller):
     def __init__(self, nominal: NominalModel, dt: float, k1=DEFAULT_K1, k2=DEFAULT_K2,
                  ks2=DEFAULT_KS2, k3=DEFAULT_K3, ks3=DEFAULT_KS3, gamma=DEFAULT_GAMMA, adapt: bool = True,
                  model_compensation: bool = True, j_regressor: str = "delayed", j_settle=DEFAULT_J_SETTLE,
+                 acceleration: str | None = None,
                  valve_k4=VALVE_STEP_DEFAULTS["valve_k4"],
                  valve_k5=VALVE_STEP_DEFAULTS["valve_k5"], valve_filter=VALVE_STEP_DEFAULTS["valve_filter"],
                  valve_bandwidth_error=VALVE_STEP_DEFAULTS["valve_bandwidth_error"],
@@ -426,15 +441,28 @@ class IndependentARC(CommittedGains, JointOptions, Controller):
         num = self.joint_numbers
         self.valve = valve_step_constants(nominal, self.dt, valve_k4, valve_k5, valve_filter, valve_bandwidth_error,
                                           valve_eps)
+        if acceleration is not None:
+            choice("acceleration", acceleration, ACCELERATIONS)
         self._gains = dict(k1=float(k1), k2=num("k2", k2) + num("ks2", ks2, positive=False),
                            k3=num("k3", k3) + num("ks3", ks3, positive=False),
                            gamma=g * (1.0 if adapt else 0.0),
                            comp_scale=1.0 if model_compensation else 0.0, dt=self.dt,
                            delayed=j_regressor == "delayed", j_settle=float(j_settle),
+                           model_accel=self.model_acceleration(acceleration, k1, k3, ks3),
                            valve=self.valve)
         self.hyd = nominal.hydraulics
         self.fit = fit_cylinders(nominal.dynamics, nominal.joint_range, nominal.hydraulics.swept, self.joints)
         self._bounds = None
+
+    def model_acceleration(self, acceleration, k1, k3, ks3) -> np.ndarray:
+        """Per joint 1.0 (qdd^ of the 1-DOF model at the measured P_L) or 0.0 (qdd_r): ``acceleration`` for every
+        joint, or by default the reference form where the nominal model has a valve and k3 + ks3 > k1 (the
+        reference form's stability condition, module docstring), else the model form."""
+        if acceleration is not None:
+            return np.full(self.n, 1.0 if acceleration == "model" else 0.0)
+        k3_total = self.joint_numbers("k3", k3) + self.joint_numbers("ks3", ks3, positive=False)
+        reference = (self.valve.order > 0) & (k3_total > float(k1))
+        return np.where(reference, 0.0, 1.0)
 
     def reset(self, t: float, meas: Measurement) -> None:
         b = self.nominal.bounds

@@ -129,3 +129,41 @@ def test_bad_options_raise(nominal):
     for bad in (0.0, -1.0, float("nan"), True, "1"):
         with pytest.raises(ValueError, match="j_settle"):
             make_controller("independent", nominal, 1e-3, j_settle=bad)
+
+
+def test_the_reference_acceleration_lets_the_valve_step_work_at_80_hz():
+    """acceleration="reference" (qdd^ = qdd_r, no measured P_L in dP_Ld/dt): case 1, tuned gains, an 80 Hz valve.
+    Measured: told of the valve 0.236, 0.161, 0.036 mrad, its ideal-valve error 0.235, 0.163, 0.036, not told
+    0.353, 21.7, 69.3 (the default "model" acceleration told of the valve: 0.38, 29.2, 63.4, docs/valves.md).
+    Bounds: told within 1.5x of the ideal valve on every joint, 20x better than not told on the boom and stick."""
+    from hydroarc_mj.experiments import valves
+
+    fields = valves.valve_fields(80.0)
+    ref = {"acceleration": "reference"}   # the default where told of a valve; set for the runs not told
+
+    def run(plant, told):
+        sc = valves.scenario("independent", "tuned", plant, told=told)
+        return np.array(valves.run_one(sc.override({"controller.gains": {**sc.controller.gains, **ref}}))["error"])
+
+    ideal, untold, aware = run({}, None), run(fields, None), run(fields, fields)
+    assert np.all(aware < 1.5 * ideal) and np.all(aware[1:] < untold[1:] / 20), (ideal, untold, aware)
+    # told of a valve, the default is the reference acceleration
+    default = valves.run_one(valves.scenario("independent", "tuned", fields, told=fields))["error"]
+    np.testing.assert_array_equal(default, aware)
+    with pytest.raises(ValueError, match="acceleration must be one of"):
+        make_controller("independent", nominal_model(), 1e-3, acceleration="measured")
+
+
+def test_told_of_a_valve_each_joint_takes_the_reference_form_where_it_is_stable():
+    """acceleration=None: the reference form (0) on a joint where k3 + ks3 > k1, the model form (1) elsewhere, and
+    the model form everywhere without a valve. The excavator's tuned swing (k3 + ks3 = 32.4 < k1 = 46.4 1/s) keeps
+    the model form; its boom, arm and bucket take the reference form."""
+    from hydroarc_mj.control.registry import resolve_gain_set
+
+    valve = {"valve_bandwidth_hz": 10.0, "valve_damping": 1.0}
+    options = resolve_gain_set("independent", "tuned", "excavator")[1]
+    told = make_controller("independent", nominal_model(machine="excavator", valve=valve), 1e-3, **options)
+    untold = make_controller("independent", nominal_model(machine="excavator"), 1e-3, **options)
+    k = lambda c: c.model_acceleration(None, options["k1"], options["k3"], options["ks3"]).tolist()
+    assert k(told) == [1.0, 0.0, 0.0, 0.0] and k(untold) == [1.0] * 4
+    assert told.model_acceleration("reference", 1.0, 1.0, 0.0).tolist() == [0.0] * 4
