@@ -443,25 +443,24 @@ class IndependentARC(CommittedGains, JointOptions, Controller):
                                           valve_eps)
         if acceleration is not None:
             choice("acceleration", acceleration, ACCELERATIONS)
-        self._gains = dict(k1=float(k1), k2=num("k2", k2) + num("ks2", ks2, positive=False),
-                           k3=num("k3", k3) + num("ks3", ks3, positive=False),
+        k3_total = num("k3", k3) + num("ks3", ks3, positive=False)
+        self._gains = dict(k1=float(k1), k2=num("k2", k2) + num("ks2", ks2, positive=False), k3=k3_total,
                            gamma=g * (1.0 if adapt else 0.0),
                            comp_scale=1.0 if model_compensation else 0.0, dt=self.dt,
                            delayed=j_regressor == "delayed", j_settle=float(j_settle),
-                           model_accel=self.model_acceleration(acceleration, k1, k3, ks3),
+                           model_accel=self.model_acceleration(acceleration, k1, k3_total),
                            valve=self.valve)
         self.hyd = nominal.hydraulics
         self.fit = fit_cylinders(nominal.dynamics, nominal.joint_range, nominal.hydraulics.swept, self.joints)
         self._bounds = None
 
-    def model_acceleration(self, acceleration, k1, k3, ks3) -> np.ndarray:
+    def model_acceleration(self, acceleration, k1, k3_total) -> np.ndarray:
         """Per joint 1.0 (qdd^ of the 1-DOF model at the measured P_L) or 0.0 (qdd_r): ``acceleration`` for every
-        joint, or by default the reference form where the nominal model has a valve and k3 + ks3 > k1 (the
-        reference form's stability condition, module docstring), else the model form."""
+        joint, or by default the reference form where the nominal model has a valve and k3 + ks3 (``k3_total``,
+        (n,)) > k1 (the reference form's stability condition, module docstring), else the model form."""
         if acceleration is not None:
             return np.full(self.n, 1.0 if acceleration == "model" else 0.0)
-        k3_total = self.joint_numbers("k3", k3) + self.joint_numbers("ks3", ks3, positive=False)
-        reference = (self.valve.order > 0) & (k3_total > float(k1))
+        reference = (self.valve.order > 0) & (np.asarray(k3_total, float) > float(k1))
         return np.where(reference, 0.0, 1.0)
 
     def reset(self, t: float, meas: Measurement) -> None:

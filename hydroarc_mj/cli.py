@@ -693,15 +693,17 @@ def _train_residual(args) -> int:
 
 # ------------------------------------------------------------------------------------------- valves
 def _add_valves(sub) -> None:
-    p = sub.add_parser("valves", help="every controller with a real valve in the plant: tuned against tuned_valve",
-                       description="Case 1 with a second-order spool in the plant (the designs take the valve as "
-                                   "ideal): every controller with its 'tuned' and 'tuned_valve' gains, the valve "
+    p = sub.add_parser("valves", help="every controller with a real valve in the plant: its ideal-valve and "
+                                      "valve-aware designs, tuned against tuned_valve",
+                       description="Case 1 with a second-order spool in the plant: every controller with its "
+                                   "ideal-valve design and, where the law has a valve step, its valve-aware design "
+                                   "told of the spool, each with its 'tuned' and 'tuned_valve' gains; the valve "
                                    "ideal and at 300, 150, 80 Hz; held-out valve plants; max|e| after 0.5 s against "
                                    "the bandwidth (hydroarc_mj.experiments.valves). Writes DIR/valves.md, "
                                    "valves.json, valve_bandwidth.png.")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     _add_cluster_options(p)
-    _add_docs_option(p, "the tables (and the figure into docs/)", "valve-table and valve-heldout")
+    _add_docs_option(p, "the tables (and the figure into docs/)", "valve-table, valve-heldout and valve-readme")
     p.set_defaults(func=_valves)
 
 

@@ -129,6 +129,11 @@ class NominalModel:
 NOMINAL_VALVE_FIELDS = ("valve_bandwidth_hz", "valve_damping", "valve_model")
 
 
+def told_valve(fields: dict) -> dict:
+    """The fields of ``fields`` (what a controller believes, ``controller.nominal``) that tell it of its valve."""
+    return {k: v for k, v in fields.items() if k in NOMINAL_VALVE_FIELDS}
+
+
 def nominal_model(params: ArmParams | None = None, machine: str | Machine | None = None,
                   valve: dict | None = None) -> NominalModel:
     """The controllers' model: same MJCF and parameter file, payload left unknown, and the paper's

@@ -43,7 +43,7 @@ import numpy as np
 
 from hydroarc_mj.arm.machine import load_machine
 from hydroarc_mj.control import registry
-from hydroarc_mj.control.controller import NOMINAL_VALVE_FIELDS, Gain, nominal_model
+from hydroarc_mj.control.controller import Gain, nominal_model, told_valve
 from hydroarc_mj.experiments.executor import run_safely
 from hydroarc_mj.run.cases import PAPER_CASES, PAPER_MACHINE, get_case, machine_cases
 from hydroarc_mj.run.result import ERROR_KEY, SATURATION_KEY, TV_KEY, geometric_mean
@@ -82,7 +82,7 @@ def search_space(name: str, machine: str = PAPER_MACHINE, nominal: dict | None =
     """Controller ``name``'s search space on ``machine`` (its ``search_space_for`` the machine's nominal
     model, told of the valve fields of ``nominal``, else its ``search_space``), or a TuningError when it states
     none."""
-    told = {k: v for k, v in (nominal or {}).items() if k in NOMINAL_VALVE_FIELDS}
+    told = told_valve(nominal or {})
     try:
         factory = registry.factory(name)
         sized = getattr(factory, "search_space_for", None)

@@ -63,7 +63,7 @@ from hydroarc_mj.arm.machine import DEFAULT_MACHINE, Machine, load_machine, ship
 from hydroarc_mj.arm.model import DEFAULT_INTEGRATOR, INTEGRATORS, MAX_PAYLOAD
 from hydroarc_mj.arm.params import ArmParams, field_names
 from hydroarc_mj.control import registry
-from hydroarc_mj.control.controller import NOMINAL_VALVE_FIELDS
+from hydroarc_mj.control.controller import told_valve
 from hydroarc_mj.run.motion import ReferenceMotion
 from hydroarc_mj.run.simulate import CONTROL_DT, substeps
 
@@ -365,7 +365,7 @@ class Scenario(StrictTable):
     def nominal_valve(self) -> dict:
         """The valve the controller is told of: the spool fields ``controller.nominal`` gives (none: the
         ideal valve, whatever the plant's; :data:`~hydroarc_mj.control.controller.NOMINAL_VALVE_FIELDS`)."""
-        return {k: v for k, v in self.controller.nominal.items() if k in NOMINAL_VALVE_FIELDS}
+        return told_valve(self.controller.nominal)
 
     def reference_motion(self) -> ReferenceMotion:
         values = self.motion.model_dump()

@@ -164,6 +164,7 @@ def test_told_of_a_valve_each_joint_takes_the_reference_form_where_it_is_stable(
     options = resolve_gain_set("independent", "tuned", "excavator")[1]
     told = make_controller("independent", nominal_model(machine="excavator", valve=valve), 1e-3, **options)
     untold = make_controller("independent", nominal_model(machine="excavator"), 1e-3, **options)
-    k = lambda c: c.model_acceleration(None, options["k1"], options["k3"], options["ks3"]).tolist()
+    k3_total = np.add(options["k3"], options["ks3"])
+    k = lambda c: c.model_acceleration(None, options["k1"], k3_total).tolist()
     assert k(told) == [1.0, 0.0, 0.0, 0.0] and k(untold) == [1.0] * 4
-    assert told.model_acceleration("reference", 1.0, 1.0, 0.0).tolist() == [0.0] * 4
+    assert told.model_acceleration("reference", 1.0, np.ones(4)).tolist() == [0.0] * 4
