@@ -32,8 +32,20 @@ The robust term takes it on in step 2's own error z3 = P_L - P_Ld:
     x_d <- x_d - bandwidth_error |u_prev - x^_v| tanh(z3 / eps3),
 which opposes the flow error wherever |z3| >> eps3 [N] (a smooth sign: no switching at z3 = 0).
 
-With an ideal valve in the nominal model (order 0) :func:`valve_step` returns the law's own command
-array untouched: the laws are then what they were, bit for bit.
+Told of the spool's deadband db (``valve_deadband`` [V], an overlap: the valve opens by x_v - db sign(x_v) past it)
+the step aims the spool at the opening's inverse, s_d = x_d + db tanh(x_d / (:data:`DEADBAND_SMOOTHING` db)) in
+place of x_d: within 2.3e-7 db of the exact inverse x_d + db sign(x_d) for |x_d| >= 2 db, and smooth through 0 (a
+sign would throw the spool across the overlap on every noise crossing), at the price of a residual deadband: the
+valve stays closed for |x_d| < 0.246 db. Told of a transport delay d (``valve_delay`` [s]: the command reaches the
+spool d later) it aims at the opening a delay ahead, x_d + d x_d' (x_d' the backward difference, unfiltered: the
+derivative filter's lag of ``valve_filter`` would put the prediction late, which measured worse than none; taken
+before the deadband's inverse, whose steep middle it would overshoot): the nominal spool model, driven by the
+commands as they are sent, is the spool as it will be d later, so z4 compares the two at one time (the first-order
+prediction of a Smith predictor, for the valve's part of the loop only: the pressures and the motion are still fed
+back late).
+
+With an ideal valve in the nominal model (order 0, no deadband, no delay) :func:`valve_step` returns the law's own
+command array untouched: the laws are then what they were, bit for bit.
 """
 
 from __future__ import annotations
@@ -61,6 +73,8 @@ VALVE_SEARCH_SPACE = dict(valve_filter=Gain(5e-4, 2e-2), valve_k4=Gain(0.2, 1.5)
 K4_DT, K5_DT = 1.0, 2.0
 #: the largest w dt the step takes (318 Hz at 1 kHz): a faster nominal spool is taken as ideal
 FAST_SPOOL_DT = 2.0
+#: the deadband inverse's smoothing width in units of the deadband (its slope through 0 is 1 + 1 / this = 5)
+DEADBAND_SMOOTHING = 0.25
 
 
 class ValveStep(NamedTuple):
@@ -82,14 +96,16 @@ class ValveStep(NamedTuple):
     eps: np.ndarray     # (n,) [N] the robust term's z3 scale
     u_max: float        # [V]
     dt: float           # [s] the controller period
+    deadband: float     # [V] the spool's deadband the step inverts (0: none)
+    delay: float        # [s] the command's transport delay the step predicts over (0: none)
 
 
 class ValveStepState(NamedTuple):
     """The spool model and the derivative filters, advanced in place each sample."""
 
     spool: np.ndarray   # (2, n) x^_v [V], z^ [V] (z = x_v' / w)
-    last: np.ndarray    # (2, n) the previous sample's x_d and z_d [V]
-    rate: np.ndarray    # (2, n) the filtered x_d' and z_d' [V/s]
+    last: np.ndarray    # (3, n) the previous sample's spool target, z_d and opening target [V]
+    rate: np.ndarray    # (3, n) their filtered rates [V/s]
     u: np.ndarray       # (n,) the last command sent [V]
     samples: np.ndarray  # (1,) samples since reset (the first has no backward difference)
 
@@ -98,9 +114,10 @@ def valve_step_constants(nominal, dt: float, valve_k4=VALVE_STEP_DEFAULTS["valve
                          valve_k5=VALVE_STEP_DEFAULTS["valve_k5"], valve_filter=VALVE_STEP_DEFAULTS["valve_filter"],
                          valve_bandwidth_error=VALVE_STEP_DEFAULTS["valve_bandwidth_error"],
                          valve_eps=VALVE_STEP_DEFAULTS["valve_eps"]) -> ValveStep:
-    """The valve step of a nominal model at controller period ``dt``: order 0 where its valve is ideal, else
+    """The valve step of a nominal model at controller period ``dt``: order 0 where its spool is ideal, else
     the nominal spool (``valve_bandwidth_hz``, ``valve_damping``, ``valve_model``) with these options, each
-    checked (a ValueError naming the option and its range)."""
+    checked (a ValueError naming the option and its range); the nominal ``valve_deadband`` and ``valve_delay``
+    (0: none) at any order."""
     for name, value, low in (("valve_k4", valve_k4, 0.0), ("valve_k5", valve_k5, 0.0),
                              ("valve_eps", valve_eps, 0.0)):
         if not (np.isfinite(value) and value > low):
@@ -123,7 +140,8 @@ def valve_step_constants(nominal, dt: float, valve_k4=VALVE_STEP_DEFAULTS["valve
     k4 = min(float(valve_k4) * omega, K4_DT / dt)
     k5 = min(float(valve_k5) * omega, K5_DT / dt)
     return ValveStep(order, float(omega), zeta, *map(float, coeffs), k4, k5, filt,
-                     float(valve_bandwidth_error), eps, float(hyd.u_max), float(dt))
+                     float(valve_bandwidth_error), eps, float(hyd.u_max), float(dt), float(p.valve_deadband),
+                     float(p.valve_delay))
 
 
 def valve_space(space: dict, nominal) -> dict:
@@ -136,44 +154,63 @@ def valve_space(space: dict, nominal) -> dict:
 def valve_step_state(vs: ValveStep) -> ValveStepState:
     """The valve step's state at the start of a run: the spool at rest at 0 V (as the plant's)."""
     n = vs.eps.shape[0]
-    return ValveStepState(np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n)), np.zeros(n), np.zeros(1))
+    return ValveStepState(np.zeros((2, n)), np.zeros((3, n)), np.zeros((3, n)), np.zeros(n), np.zeros(1))
 
 
 @njit(cache=True)
-def filtered_rate(vs, st, row, i, value):
-    """The filtered backward difference of ``value`` (row 0: x_d, row 1: z_d) for actuator i; keeps value."""
+def filtered_rate(vs, st, row, i, value, pole):
+    """The backward difference of ``value`` (row 0: the spool target, 1: z_d, 2: the opening target before the
+    deadband's inverse) for actuator i, low-passed with ``pole`` per period (0: unfiltered); keeps value."""
     if st.samples[0] > 0.0:
         raw = (value - st.last[row, i]) / vs.dt
-        st.rate[row, i] = vs.filt * st.rate[row, i] + (1.0 - vs.filt) * raw
+        st.rate[row, i] = pole * st.rate[row, i] + (1.0 - pole) * raw
     st.last[row, i] = value
     return st.rate[row, i]
 
 
 @njit(cache=True)
+def spool_target(vs, opening):
+    """The spool position that opens the valve by ``opening`` [V] past the deadband (smoothed through 0)."""
+    if vs.deadband > 0.0:
+        return opening + vs.deadband * np.tanh(opening / (DEADBAND_SMOOTHING * vs.deadband))
+    return opening
+
+
+@njit(cache=True)
 def valve_step(vs, st, xd, z3):
     """The valve command from the law's desired opening ``xd`` (n,) [V] and step 2's error ``z3`` (n,) [N];
-    advances ``st`` (the spool model under the command sent). Order 0: ``xd`` itself, untouched."""
-    if vs.order == 0:
+    advances ``st`` (the spool model under the command sent). An ideal spool with no deadband and no delay:
+    ``xd`` itself, untouched."""
+    if vs.order == 0 and vs.deadband == 0.0 and vs.delay == 0.0:
         return xd
     n = xd.shape[0]
     u = np.empty(n)
     w = vs.omega
     for i in range(n):
         x, z = st.spool[0, i], st.spool[1, i]
-        target = xd[i] - vs.delta * abs(st.u[i] - x) * np.tanh(z3[i] / vs.eps[i])
+        target = xd[i]
+        if vs.order > 0:
+            target -= vs.delta * abs(st.u[i] - x) * np.tanh(z3[i] / vs.eps[i])
         target = min(max(target, -vs.u_max), vs.u_max)
-        r1 = filtered_rate(vs, st, 0, i, target)
+        if vs.delay > 0.0:
+            target = min(max(target + vs.delay * filtered_rate(vs, st, 2, i, target, 0.0), -vs.u_max), vs.u_max)
+        if vs.deadband > 0.0:
+            target = min(max(spool_target(vs, target), -vs.u_max), vs.u_max)
+        r1 = filtered_rate(vs, st, 0, i, target, vs.filt)
         z4 = x - target
-        if vs.order == 1:
+        if vs.order == 0:
+            ui = target
+        elif vs.order == 1:
             ui = x + (r1 - vs.k4 * z4) / w
         else:
             zd = (r1 - vs.k4 * z4) / w
-            r2 = filtered_rate(vs, st, 1, i, zd)
+            r2 = filtered_rate(vs, st, 1, i, zd, vs.filt)
             ui = x + 2.0 * vs.zeta * z + (r2 - vs.k5 * (z - zd)) / w
         ui = min(max(ui, -vs.u_max), vs.u_max)
         u[i] = ui
         st.u[i] = ui
-        st.spool[0, i], st.spool[1, i] = spool_step(vs.order, x, z, ui, vs.a11, vs.a12, vs.a21, vs.a22, vs.b1,
-                                                    vs.b2, vs.u_max)
+        if vs.order > 0:
+            st.spool[0, i], st.spool[1, i] = spool_step(vs.order, x, z, ui, vs.a11, vs.a12, vs.a21, vs.a22,
+                                                        vs.b1, vs.b2, vs.u_max)
     st.samples[0] += 1.0
     return u

@@ -548,6 +548,9 @@ def _add_tune(sub) -> None:
     p.add_argument("--nominal", nargs="+", default=[], metavar="FIELD=VALUE",
                    help="ArmParams fields the controller is told of in every training run (controller.nominal), "
                         "e.g. valve_bandwidth_hz=80 valve_damping=0.7 for the valve-aware designs")
+    p.add_argument("--start", nargs="+", default=[], metavar="SOURCE",
+                   help="trials right after the paper gains': a gain set of the controller (tuned, tuned_valve) "
+                        "or a scenario file whose controller it is (its gains), each clipped into the ranges")
     _add_cluster_options(p)
     p.add_argument("--update", type=Path, default=None,
                    help="also merge the record into this gain file (controllers/tuned_gains.toml for the arm, "
@@ -580,7 +583,7 @@ def _tune(args) -> int:
     try:
         plant = plant_fields(args.plant)
         told = plant_fields(args.nominal, "--nominal")
-        checked_space(args.controller, args.machine, plant, told)
+        checked_space(args.controller, args.machine, plant, told, tuple(args.start))
     except (TuningError, ValueError) as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -590,7 +593,7 @@ def _tune(args) -> int:
     try:
         with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
             report = tune(args.controller, args.trials, args.out, args.seed, executor, command=command,
-                          machine=args.machine, plant=plant, nominal=told)
+                          machine=args.machine, plant=plant, nominal=told, starts=tuple(args.start))
     except ExecutorError as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED

@@ -43,6 +43,17 @@ def test_library_imports_neither_controllers_nor_scripts(path):
     assert not bad, f"{path.name} imports {bad}: dependencies run one way (controllers -> hydroarc_mj)"
 
 
+@pytest.mark.parametrize("path", CONTROLLER_FILES + sorted((ROOT / "tests").rglob("*.py"))
+                         + sorted((ROOT / "scripts").glob("*.py")), ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_controllers_are_imported_by_their_installed_name(path):
+    """``hydroarc_controllers``, never the folder's name ``controllers``: numba caches a compiled law beside its
+    source under the module name that compiled it, and a cache written as ``controllers.valve_step`` fails every
+    later run that imports it as installed (ModuleNotFoundError: No module named 'controllers')."""
+    if path.name == "test_layout.py":
+        return
+    assert "controllers" not in imported_modules(path), f"{path.name}: import hydroarc_controllers, not controllers"
+
+
 def imported_names(path: Path):
     """(module, name) of every ``from module import name`` in a file, at any depth."""
     for node in ast.walk(ast.parse(path.read_text(), str(path))):

@@ -126,7 +126,7 @@ class NominalModel:
 
 
 #: the plant-effect fields a controller may be told of (``controller.nominal`` in a scenario): its valve's spool
-NOMINAL_VALVE_FIELDS = ("valve_bandwidth_hz", "valve_damping", "valve_model")
+NOMINAL_VALVE_FIELDS = ("valve_bandwidth_hz", "valve_damping", "valve_model", "valve_deadband", "valve_delay")
 
 
 def told_valve(fields: dict) -> dict:

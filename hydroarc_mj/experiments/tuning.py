@@ -4,7 +4,9 @@ Each controller's gains are searched with Optuna's TPE sampler (seeded, trials o
 that a seed and a budget give one result), over the ranges the controller states
 (:attr:`~hydroarc_mj.control.controller.Controller.search_space`, log scale where a range spans decades), with
 the same trial budget, objective and constraints for all. The first trial is the controller's paper
-gains (clipped into the ranges), so the history shows where tuning started.
+gains (clipped into the ranges), so the history shows where tuning started; ``--start`` adds trials right
+after it from other gain sets or scenario files (a feasible start, such as the "tuned" set of a law told of a
+valve, bounds what the tuning ends with).
 
 A trial is :data:`RUNS_PER_TRIAL` closed-loop runs, in parallel on Dask (an embedded LocalCluster or
 a scheduler's address): the training scenarios (the paper's three cases) on the nominal arm and on a
@@ -118,6 +120,42 @@ def options_from_params(space: dict[str, Gain], params: dict) -> dict:
     for opt, _, key, lo, hi in _entries(space):
         vals.setdefault(opt, []).append(float(lo if lo == hi else params[key]))
     return {opt: v[0] if space[opt].size == 1 else v for opt, v in vals.items()}
+
+
+def params_of_options(space: dict[str, Gain], options: dict, fallback: dict) -> dict:
+    """Optuna parameters of controller options (each entry clipped into its range; an option the dict lacks
+    from ``fallback``, the parameters of the paper gains)."""
+    out = {}
+    for opt, i, key, lo, hi in _entries(space):
+        if lo == hi:
+            continue
+        if opt in options:
+            value = np.broadcast_to(np.asarray(options[opt], float), (space[opt].size,))[i]
+            out[key] = float(np.clip(value, lo, hi))
+        else:
+            out[key] = fallback[key]
+    return out
+
+
+def start_options(name: str, source: str, machine: str = PAPER_MACHINE) -> dict:
+    """The options of a tuning's start ``source``: a gain set of controller ``name`` on ``machine`` ("tuned",
+    "tuned_valve", ...) or a scenario file (``*.toml``) whose controller is ``name`` (its gain set with its
+    ``controller.gains`` over it); a TuningError names a set or file it cannot take."""
+    from hydroarc_mj.run.scenario import ScenarioError, controller_options, load_scenario
+
+    if not source.endswith(".toml"):
+        try:
+            return registry.resolve_gain_set(name, source, machine)[1]
+        except ValueError as exc:
+            raise TuningError(f"--start {source!r}: {exc} (or give a scenario file, *.toml)") from None
+    try:
+        scenario = load_scenario(source)
+    except (ScenarioError, OSError) as exc:
+        raise TuningError(f"--start {source!r}: {exc}") from None
+    c = scenario.controller
+    if c.name != name:
+        raise TuningError(f"--start {source!r}: its controller.name is {c.name!r}, not {name!r}")
+    return controller_options(name, c.gain_set, c.gains, load_machine(machine).label())[1]
 
 
 def default_params_of(name: str, space: dict[str, Gain], machine: str = PAPER_MACHINE) -> dict:
@@ -251,29 +289,36 @@ class TuningReport:
 
 
 def checked_space(name: str, machine: str = PAPER_MACHINE, plant: dict | None = None,
-                  nominal: dict | None = None) -> dict[str, Gain]:
+                  nominal: dict | None = None, starts: tuple[str, ...] = ()) -> dict[str, Gain]:
     """The controller's search space on ``machine``, after checking that the machine has the training cases and
-    that the training scenarios take ``plant`` and ``nominal`` (a TuningError or a ScenarioError naming what
-    is wrong)."""
+    that the training scenarios take ``plant``, ``nominal`` and every start (a TuningError or a ScenarioError
+    naming what is wrong)."""
     training_cases(machine)
     space = search_space(name, machine, nominal)
     training_scenarios(name, paper_options(name, space, machine), machine, plant, nominal)
+    for source in starts:
+        training_scenarios(name, options_from_params(space, params_of_options(
+            space, start_options(name, source, machine), default_params_of(name, space, machine))), machine, plant,
+            nominal)
     return space
 
 
 def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str | None = None,
          progress: bool = True, machine: str = PAPER_MACHINE, plant: dict | None = None,
-         nominal: dict | None = None) -> TuningReport:
+         nominal: dict | None = None, starts: tuple[str, ...] = ()) -> TuningReport:
     """Tune controller ``name`` with ``trials`` trials (see the module docstring) on a shipped ``machine``'s
     training cases, their true plant with the ArmParams fields ``plant`` in place; ``executor`` where each
     trial's runs go (an :class:`~hydroarc_mj.experiments.executor.Executor`; None: in this process). A bad
     ``plant`` field is a ScenarioError naming it, before any trial. ``nominal``: fields of the controller's
-    ``controller.nominal`` in every training run (what it is told, e.g. the valve for a valve-aware design)."""
+    ``controller.nominal`` in every training run (what it is told, e.g. the valve for a valve-aware design).
+    ``starts``: sources of :func:`start_options` evaluated right after the paper gains (trials 2, 3, ..., each
+    clipped into the ranges, an option a source lacks at the paper gains'): a tuning that starts from a feasible
+    point, such as the "tuned" set told of a valve, cannot end worse than it."""
     import optuna
 
     plant = dict(plant or {})
     nominal = dict(nominal or {})
-    space = checked_space(name, machine, plant, nominal)
+    space = checked_space(name, machine, plant, nominal, tuple(starts))
     if not (isinstance(trials, int) and trials >= 1):
         raise TuningError(f"trials must be an integer >= 1; got {trials!r}")
     out = Path(out)
@@ -281,7 +326,10 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)   # constraints: Trial.set_constraint
     study = optuna.create_study(direction="minimize", sampler=sampler, study_name=f"hydroarc-{name}")
-    study.enqueue_trial(default_params_of(name, space, machine))
+    paper = default_params_of(name, space, machine)
+    study.enqueue_trial(paper)
+    for source in starts:
+        study.enqueue_trial(params_of_options(space, start_options(name, source, machine), paper))
     history = []
     t0 = time.perf_counter()
     for k in range(trials):
@@ -316,6 +364,8 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
             best["plant"] = plant      # what the training plant had beyond its cases (the record reproduces with it)
         if nominal:
             best["nominal"] = nominal  # what the controller was told beyond its cases
+        if starts:
+            best["starts"] = list(starts)   # the trials after the paper gains' (best_trial may be one of them)
         files.append(write_record(name, best, out / f"{name}.toml"))
     return TuningReport(name, out, best, history, wall, files)
 

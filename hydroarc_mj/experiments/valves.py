@@ -51,6 +51,8 @@ class Variant(NamedTuple):
 VARIANTS = (Variant(False, "tuned"), Variant(False, "tuned_valve"), Variant(True, "tuned"),
             Variant(True, "tuned_valve"))
 TABLE_BANDWIDTHS = (0.0, 300.0, 150.0, 80.0)                      # [Hz]; 0 the ideal valve
+README_CASES = ("no_load", "load", "noise")                        # the study's cases, the README's rows
+README_BANDWIDTH = 80.0                                            # [Hz] the README's realistic valve
 SWEEP_BANDWIDTHS = (20.0, 30.0, 50.0, 80.0, 120.0, 200.0, 300.0, 500.0, 1000.0)
 
 
@@ -68,6 +70,9 @@ HELDOUT = (
     ("80 Hz believed 96 Hz", "arm", CASE, valve_fields(80.0), valve_fields(96.0)),
     ("80 Hz, deadband 0.05 V, delay 2 ms", "arm", CASE,
      {**valve_fields(80.0), "valve_deadband": 0.05, "valve_delay": 2e-3}, valve_fields(80.0)),
+    ("80 Hz, deadband 0.05 V, delay 2 ms, told of both", "arm", CASE,
+     {**valve_fields(80.0), "valve_deadband": 0.05, "valve_delay": 2e-3},
+     {**valve_fields(80.0), "valve_deadband": 0.05, "valve_delay": 2e-3}),
     ("80 Hz, case 2 (payload)", "arm", "load", valve_fields(80.0), valve_fields(80.0)),
     ("80 Hz, case 3 (noise)", "arm", "noise", valve_fields(80.0), valve_fields(80.0)),
     ("excavator, its own valves (10 Hz, damping 1)", "excavator", CASE, valve_fields(10.0, 1.0),
@@ -111,7 +116,18 @@ def jobs(controllers) -> list:
                 if has_variant(c, v, machine):
                     out["heldout", label, c, v] = scenario(c, v.gain_set, fields, case, machine,
                                                            told if v.aware else None)
+        for case in README_CASES[1:]:     # case 1's are the sweep's
+            for bw, v in ((0.0, VARIANTS[0]), (README_BANDWIDTH, VARIANTS[0]), (README_BANDWIDTH, realistic(c))):
+                out[readme_key(case, bw, c, v)] = scenario(c, v.gain_set, valve_fields(bw), case,
+                                                           told=valve_fields(bw) if v.aware else None)
     return out
+
+
+def readme_key(case: str, bandwidth: float, controller: str, v: Variant) -> tuple:
+    """The key of the run of ``case`` at ``bandwidth`` (0: ideal) in the README's table (case 1: the sweep's)."""
+    if case == CASE:
+        return ("sweep", bandwidth, controller, v)
+    return ("readme", f"{case}, {'ideal' if bandwidth == 0 else f'{bandwidth:g} Hz'}", controller, v)
 
 
 def run_one(sc) -> dict:
@@ -176,15 +192,21 @@ def realistic(controller: str) -> Variant:
 
 
 def readme_table(res: dict, controllers) -> str:
-    """The README's realistic-valve columns: case 1, max|e| after 0.5 s per joint [mrad], the ideal valve (tuned
-    gains), an 80 Hz valve with the same, and an 80 Hz valve with the controller's :func:`realistic` variant."""
-    lines = ["| controller | ideal valve (tuned) | 80 Hz valve, ideal-valve design (tuned) | 80 Hz valve, "
-             "for the valve | which |", "|---|---|---|---|---|"]
-    for c in controllers:
-        v = realistic(c)
-        lines.append(f"| {c} | {cell(res.get(('sweep', 0.0, c, VARIANTS[0])))} "
-                     f"| {cell(res.get(('sweep', 80.0, c, VARIANTS[0])))} | {cell(res.get(('sweep', 80.0, c, v)))} "
-                     f"| {v.label} |")
+    """The README's realistic-valve columns: the study's cases, max|e| after 0.5 s per joint [mrad], the ideal valve
+    (tuned gains), an 80 Hz valve with the same, and an 80 Hz valve with the controller's :func:`realistic`
+    variant."""
+    from hydroarc_mj.reports.docs_tables import CASE_LABELS
+
+    bw = README_BANDWIDTH
+    lines = [f"| case | controller | ideal valve (tuned) | {bw:g} Hz valve, ideal-valve design (tuned) | {bw:g} Hz "
+             "valve, for the valve | which |", "|---|---|---|---|---|---|"]
+    for case in README_CASES:
+        for i, c in enumerate(controllers):
+            v = realistic(c)
+            lines.append(f"| {CASE_LABELS[case] if i == 0 else ''} | {c} "
+                         f"| {cell(res.get(readme_key(case, 0.0, c, VARIANTS[0])))} "
+                         f"| {cell(res.get(readme_key(case, bw, c, VARIANTS[0])))} "
+                         f"| {cell(res.get(readme_key(case, bw, c, v)))} | {v.label} |")
     return "\n".join(lines) + "\n"
 
 

@@ -103,7 +103,8 @@ def _machine(n):
                             kq1=np.where(motor, 4e-8, 3.5904e-8), kq2=np.where(motor, 4e-8, 3.7206e-8),
                             beta_e=2.7148e8, Ps=6.9e6, Pr=0.0, dP_laminar=1e4, u_max=10.0,
                             swept=np.where(motor, 0.0, 1.0))
-    params = SimpleNamespace(coulomb_velocity=1e-3, valve_bandwidth_hz=0.0)   # an ideal valve
+    params = SimpleNamespace(coulomb_velocity=1e-3, valve_bandwidth_hz=0.0, valve_deadband=0.0,
+                             valve_delay=0.0)   # an ideal valve
     return NominalModel(dyn, params, hyd, rng, joint_names=names)
 
 

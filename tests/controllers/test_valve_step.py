@@ -11,14 +11,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.valve_step import (
+from hydroarc_controllers.valve_step import (
+    DEADBAND_SMOOTHING,
     FAST_SPOOL_DT,
     VALVE_STEP_DEFAULTS,
     valve_step,
     valve_step_constants,
     valve_step_state,
 )
-from hydroarc_mj.arm.hydraulics import spool_coefficients, spool_step
+from hydroarc_mj.arm.hydraulics import spool_coefficients, spool_step, valve_opening
 from hydroarc_mj.control import registry
 from hydroarc_mj.control.controller import nominal_model
 
@@ -158,7 +159,7 @@ def test_a_scenario_tells_the_controller_its_valve_only_through_controller_nomin
     vs = scenario_controller(aware)[0].valve
     assert vs.order == 2 and vs.omega == pytest.approx(2 * np.pi * 64.0)
     with pytest.raises(ValueError, match="unknown field"):
-        nominal_model(valve={"valve_deadband": 0.1})
+        nominal_model(valve={"beta_e": 1e9})
 
 
 def test_the_lead_costs_sensor_noise():
@@ -174,3 +175,63 @@ def test_the_lead_costs_sensor_noise():
         u = np.array([valve_step(vs, st, noise[k].copy(), np.zeros(3)) for k in range(len(noise))])
         ratios.append(u[1000:].std() / 0.01)
     assert ratios[0] > 15 and ratios[1] < 2, ratios
+
+
+def test_told_of_a_deadband_the_step_opens_the_valve_by_x_d():
+    """An ideal spool with a 0.5 V deadband: the valve's opening (the plant's valve_opening) of the command is x_d
+    within db (1 - tanh(2 / DEADBAND_SMOOTHING)) = 1.1e-7 V for |x_d| >= 2 db (hand computation), and stays closed
+    below the residual 0.246 db; no deadband told: the law's own array."""
+    db = 0.5
+    vs = valve_step_constants(nominal_model(valve={"valve_deadband": db}), DT)
+    assert vs.order == 0 and vs.deadband == db
+    st = valve_step_state(vs)
+    for x in (1.0, 2.0, 5.0, -1.0, -3.0):
+        u = valve_step(vs, st, np.full(3, x), np.zeros(3))
+        opening = np.array([valve_opening(ui, db) for ui in u])
+        np.testing.assert_allclose(opening, x, atol=db * (1 - np.tanh(2 / DEADBAND_SMOOTHING)) + 1e-15)
+    closed = valve_step(vs, st, np.full(3, 0.24 * db), np.zeros(3))
+    opened = valve_step(vs, st, np.full(3, 0.25 * db), np.zeros(3))
+    assert valve_opening(closed[0], db) == 0.0 < valve_opening(opened[0], db)
+
+
+def test_told_of_a_delay_the_step_aims_a_delay_ahead():
+    """An ideal spool, a 2 ms delay, no filter: the command for a ramp x_d = a t is x_d(t + d) exactly (hand
+    computation: the backward difference of a ramp is its slope)."""
+    vs = valve_step_constants(nominal_model(valve={"valve_delay": 2e-3}), DT, valve_filter=0.0)
+    st = valve_step_state(vs)
+    a = 2.0
+    for k in range(20):
+        u = valve_step(vs, st, np.full(3, a * k * DT), np.zeros(3))
+        if k > 0:
+            np.testing.assert_allclose(u, a * (k * DT + 2e-3), rtol=1e-12)
+
+
+@pytest.mark.parametrize("told_delay, told_deadband, bound", [
+    # measured: the opening's largest error against x_d a period later 0.116 V told of neither, 0.094 of the
+    # deadband, 0.053 of the delay, 0.031 of both; bounds 1.3x the measured, the untold case from below
+    (False, False, -0.10), (True, False, 0.07), (True, True, 0.041)])
+def test_a_spool_with_deadband_and_delay_follows_when_told(told_delay, told_deadband, bound):
+    """The plant's 80 Hz spool behind a 2 ms transport delay and a 0.05 V deadband, driven by the step's command
+    for a 1 V, 5 Hz x_d."""
+    from collections import deque
+
+    delay, db = 2e-3, 0.05
+    valve = dict(valve_bandwidth_hz=80.0, valve_damping=0.7)
+    valve.update({"valve_delay": delay} if told_delay else {})
+    valve.update({"valve_deadband": db} if told_deadband else {})
+    vs = valve_step_constants(nominal_model(valve=valve), DT, valve_bandwidth_error=0.0)
+    st = valve_step_state(vs)
+    sub = 8
+    co = spool_coefficients(vs.order, vs.omega, vs.zeta, DT / sub)
+    spool, line = np.zeros(2), deque([0.0] * round(delay / DT))
+    err = []
+    for k in range(1000):
+        t = k * DT
+        u = valve_step(vs, st, np.full(3, np.sin(2 * np.pi * 5.0 * t)), np.zeros(3))
+        line.append(u[0])
+        held = line.popleft()
+        for _ in range(sub):
+            spool[:] = spool_step(vs.order, spool[0], spool[1], held, *co, 10.0)
+        if k > 200:
+            err.append(abs(valve_opening(spool[0], db) - np.sin(2 * np.pi * 5.0 * (t + DT))))
+    assert (max(err) < bound) if bound > 0 else (max(err) > -bound)

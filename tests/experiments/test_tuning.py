@@ -217,3 +217,33 @@ def test_tuning_is_seeded_and_starts_from_the_paper_gains(tmp_path):
     assert len({json.dumps(h["options"]) for h in a.history}) == 3
     assert (tmp_path / "a" / "history.csv").read_text().count("\n") == 4
     assert (tmp_path / "a" / "history.png").stat().st_size > 5e3
+
+
+def test_a_tuning_starts_from_gain_sets_and_scenario_files(tmp_path):
+    """--start: the trials right after the paper gains are the named gain set's and a scenario file's gains,
+    clipped into the ranges, an option the source lacks at the paper gains'; the record names the starts."""
+    space = tuning.search_space("backstepping")
+    tuned = registry.resolve_gain_set("backstepping", "tuned")[1]
+    assert tuning.start_options("backstepping", "tuned") == tuned
+    scenario = tmp_path / "start.toml"
+    scenario.write_text('[controller]\nname = "backstepping"\ngain_set = "paper"\ngains = { k1 = 1e9 }\n')
+    paper = tuning.default_params_of("backstepping", space)
+    params = tuning.params_of_options(space, tuning.start_options("backstepping", str(scenario)), paper)
+    assert params["k1"] == space["k1"].high and params["K2[1]"] == paper["K2[1]"]
+    report = tuning.tune("backstepping", 3, tmp_path / "t", seed=5, progress=False, starts=("tuned", str(scenario)))
+    assert report.history[1]["options"] == {k: tuned[k] for k in space}
+    assert report.history[2]["options"]["k1"] == space["k1"].high
+    assert report.best["starts"] == ["tuned", str(scenario)]
+    assert report.best["objective"] <= report.history[1]["objective"]
+
+
+@pytest.mark.parametrize("source, message", [("tuned_vlave", "has no gain set 'tuned_vlave'"),
+                                             ("nowhere.toml", "nowhere.toml"),
+                                             ("scenarios/examples/observer-real-valve.toml",
+                                              "its controller.name is 'observer', not 'overparam'")])
+def test_a_bad_tuning_start_is_named(tmp_path, capsys, source, message):
+    tune = ["tune", "--controller", "overparam", "--trials", "1", "--out", str(tmp_path / "t"), "--start", source]
+    assert cli.main(tune) == 2
+    err = capsys.readouterr().err
+    assert f"--start {source!r}" in err and message in err
+    assert not (tmp_path / "t").exists()

@@ -92,3 +92,33 @@ def test_the_real_valve_example_holds_with_noise():
     untold = np.array(valves.run_one(sc.override({"controller.nominal": {}}))["error"])
     assert np.all(told < 1.5 * np.array([0.190e-3, 0.341e-3, 0.268e-3])), told
     assert told[2] < untold[2] / 5, (told, untold)
+
+
+def test_told_of_deadband_and_delay_the_backstepping_recovers_its_80_hz_error():
+    """Case 1, the backstepping's tuned_valve gains, valve-aware, 80 Hz with a 0.05 V deadband and a 2 ms delay:
+    told of the spool only, measured (0.711, 0.723, 0.583) mrad; told of the deadband and delay too (0.5202, 0.5838,
+    0.3088), the same as with neither in the plant (0.5202, 0.5838, 0.3088) to 1e-4; bounds: within 2 % of that, and
+    the spool-only belief 15 % worse on every joint (measured 24-89 %)."""
+    spool = valves.valve_fields(80.0)
+    both = {**spool, "valve_deadband": 0.05, "valve_delay": 2e-3}
+    plain = valves.run_one(valves.scenario("backstepping", "tuned_valve", spool, told=spool))
+    partly = valves.run_one(valves.scenario("backstepping", "tuned_valve", both, told=spool))
+    fully = valves.run_one(valves.scenario("backstepping", "tuned_valve", both, told=both))
+    e0, e1, e2 = (np.array(r["error"]) for r in (plain, partly, fully))
+    assert np.all(e2 < 1.02 * e0) and np.all(e1 > 1.15 * e2), (e0, e1, e2)
+
+
+def test_the_readme_table_has_a_row_per_case_and_controller():
+    """Each of the study's cases, the ideal valve, 80 Hz with the ideal-valve design and 80 Hz with the controller's
+    realistic variant (case 1's runs are the sweep's); a run that is missing is n/a, never a wrong number."""
+    v0, real = valves.VARIANTS[0], valves.realistic("pid")
+    assert real == valves.Variant(False, "tuned_valve")
+    res = {valves.readme_key(case, bw, "pid", v): {"error": [k * 1e-3, 2e-3, 3e-3], "failure": None}
+           for k, case in enumerate(valves.README_CASES, 1) for bw, v in ((0.0, v0), (80.0, v0), (80.0, real))}
+    del res[valves.readme_key("noise", 80.0, "pid", real)]
+    lines = valves.readme_table(res, ["pid"]).splitlines()
+    assert lines[2] == "| 1 no load | pid | 1, 2, 3 | 1, 2, 3 | 1, 2, 3 | ideal-valve, tuned_valve |"
+    assert lines[3] == "| 2 load 30 kg | pid | 2, 2, 3 | 2, 2, 3 | 2, 2, 3 | ideal-valve, tuned_valve |"
+    assert lines[4] == "| 3 sensor noise | pid | 3, 2, 3 | 3, 2, 3 | n/a | ideal-valve, tuned_valve |"
+    assert valves.readme_key("no_load", 80.0, "pid", v0) == ("sweep", 80.0, "pid", v0)
+    assert set(valves.jobs(["pid"])) >= {valves.readme_key(c, 80.0, "pid", real) for c in valves.README_CASES}
