@@ -26,7 +26,8 @@ def test_gain_sets_resolve_to_tuned_where_a_controller_has_it_and_name_what_it_h
     name, options = registry.resolve_gain_set("observer", None)
     assert name == "tuned" and options == registry.gain_sets("observer")["tuned"] and options
     assert registry.resolve_gain_set("observer", "paper") == ("paper", {})
-    with pytest.raises(ValueError, match=r"controller 'observer' has no gain set 'fast'; it has \['paper', 'tuned'\]"):
+    with pytest.raises(ValueError, match=r"controller 'observer' has no gain set 'fast'; it has \['paper', 'tuned', "
+                                         r"'tuned_valve'\]"):
         registry.resolve_gain_set("observer", "fast")
 
 
