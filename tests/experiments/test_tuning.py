@@ -219,9 +219,10 @@ def test_tuning_is_seeded_and_starts_from_the_paper_gains(tmp_path):
     assert (tmp_path / "a" / "history.png").stat().st_size > 5e3
 
 
-def test_a_tuning_starts_from_gain_sets_and_scenario_files(tmp_path):
+def test_a_tuning_starts_from_gain_sets_and_scenario_files(tmp_path, monkeypatch):
     """--start: the trials right after the paper gains are the named gain set's and a scenario file's gains,
-    clipped into the ranges, an option the source lacks at the paper gains'; the record names the starts."""
+    clipped into the ranges, an option the source lacks at the paper gains'; the record names the starts (the
+    runs replaced by a stand-in objective, k1 [rad]: what is checked is which gains the trials get)."""
     space = tuning.search_space("backstepping")
     tuned = registry.resolve_gain_set("backstepping", "tuned")[1]
     assert tuning.start_options("backstepping", "tuned") == tuned
@@ -230,11 +231,15 @@ def test_a_tuning_starts_from_gain_sets_and_scenario_files(tmp_path):
     paper = tuning.default_params_of("backstepping", space)
     params = tuning.params_of_options(space, tuning.start_options("backstepping", str(scenario)), paper)
     assert params["k1"] == space["k1"].high and params["K2[1]"] == paper["K2[1]"]
+    def stand_in(name, options, *args):
+        return tuning.Evaluation(float(options["k1"]), dict.fromkeys(tuning.CONSTRAINTS, -1.0), {})
+
+    monkeypatch.setattr(tuning, "evaluate", stand_in)
     report = tuning.tune("backstepping", 3, tmp_path / "t", seed=5, progress=False, starts=("tuned", str(scenario)))
     assert report.history[1]["options"] == {k: tuned[k] for k in space}
     assert report.history[2]["options"]["k1"] == space["k1"].high
     assert report.best["starts"] == ["tuned", str(scenario)]
-    assert report.best["objective"] <= report.history[1]["objective"]
+    assert report.best["objective"] == min(h["options"]["k1"] for h in report.history)
 
 
 @pytest.mark.parametrize("source, message", [("tuned_vlave", "has no gain set 'tuned_vlave'"),
