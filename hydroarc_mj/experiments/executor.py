@@ -42,6 +42,9 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
+CONNECT_TIMEOUT_S = 30.0   # how long a run waits for a scheduler's address to answer before it is an ExecutorError
+
+
 class Executor:
     """Runs independent tasks (module docstring). Use it as a context manager: a cluster starts on
     entry and is closed on exit; ``serial`` and ``threads`` start nothing.
@@ -52,7 +55,7 @@ class Executor:
     """
 
     def __init__(self, kind: str = "serial", workers: int | None = None, threads: int = 1,
-                 scheduler: str | None = None):
+                 scheduler: str | None = None, connect_timeout: float = CONNECT_TIMEOUT_S):
         if kind not in KINDS:
             raise ValueError(f"executor kind must be one of {KINDS}; got {kind!r}")
         if kind == "scheduler" and not scheduler:
@@ -60,7 +63,9 @@ class Executor:
         for name, value in (("workers", workers), ("threads", threads)):
             if value is not None and not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"executor {name} must be an integer >= 1; got {value!r}")
-        self.kind, self.scheduler = kind, scheduler
+        if not (connect_timeout > 0):
+            raise ValueError(f"executor connect_timeout must be > 0 s; got {connect_timeout!r}")
+        self.kind, self.scheduler, self.connect_timeout = kind, scheduler, float(connect_timeout)
         self.workers = available_cores() if workers is None else workers
         self.threads = threads if kind != "threads" else (workers or available_cores())
         self.client = None
@@ -103,7 +108,7 @@ class Executor:
 
             try:
                 if self.kind == "scheduler":
-                    self.client = Client(self.scheduler, timeout="30s")
+                    self.client = Client(self.scheduler, timeout=f"{self.connect_timeout}s")
                 else:
                     self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=self.threads,
                                                  processes=True, dashboard_address=None,

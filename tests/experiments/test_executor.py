@@ -100,8 +100,9 @@ def test_bad_executor_options_are_named(kwargs, match):
 
 
 def test_an_unreachable_scheduler_is_an_executor_error():
+    """After the connect timeout (CONNECT_TIMEOUT_S by default; 2 s here, to keep the suite short)."""
     with pytest.raises(ExecutorError, match="cannot reach the Dask scheduler tcp://127.0.0.1:9"):
-        with Executor("scheduler", scheduler="tcp://127.0.0.1:9"):
+        with Executor("scheduler", scheduler="tcp://127.0.0.1:9", connect_timeout=2.0):
             pass
 
 
