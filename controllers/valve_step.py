@@ -55,7 +55,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.arm.hydraulics import VALVE_MODELS, spool_coefficients, spool_step
+from hydroarc_mj.arm.hydraulics import VALVE_MODELS, saturate, spool_coefficients, spool_step
 from hydroarc_mj.control.controller import Gain
 
 #: the valve step's options and defaults: the spool errors' rates k4, k5 in units of the nominal spool's w,
@@ -170,10 +170,9 @@ def filtered_rate(vs, st, row, i, value, pole):
 
 @njit(cache=True)
 def spool_target(vs, opening):
-    """The spool position that opens the valve by ``opening`` [V] past the deadband (smoothed through 0)."""
-    if vs.deadband > 0.0:
-        return opening + vs.deadband * np.tanh(opening / (DEADBAND_SMOOTHING * vs.deadband))
-    return opening
+    """The spool position that opens the valve by ``opening`` [V] past the deadband ``vs.deadband`` > 0 (smoothed
+    through 0)."""
+    return opening + vs.deadband * np.tanh(opening / (DEADBAND_SMOOTHING * vs.deadband))
 
 
 @njit(cache=True)
@@ -191,11 +190,11 @@ def valve_step(vs, st, xd, z3):
         target = xd[i]
         if vs.order > 0:
             target -= vs.delta * abs(st.u[i] - x) * np.tanh(z3[i] / vs.eps[i])
-        target = min(max(target, -vs.u_max), vs.u_max)
+        target = saturate(target, vs.u_max)
         if vs.delay > 0.0:
-            target = min(max(target + vs.delay * filtered_rate(vs, st, 2, i, target, 0.0), -vs.u_max), vs.u_max)
+            target = saturate(target + vs.delay * filtered_rate(vs, st, 2, i, target, 0.0), vs.u_max)
         if vs.deadband > 0.0:
-            target = min(max(spool_target(vs, target), -vs.u_max), vs.u_max)
+            target = saturate(spool_target(vs, target), vs.u_max)
         r1 = filtered_rate(vs, st, 0, i, target, vs.filt)
         z4 = x - target
         if vs.order == 0:
@@ -206,7 +205,7 @@ def valve_step(vs, st, xd, z3):
             zd = (r1 - vs.k4 * z4) / w
             r2 = filtered_rate(vs, st, 1, i, zd, vs.filt)
             ui = x + 2.0 * vs.zeta * z + (r2 - vs.k5 * (z - zd)) / w
-        ui = min(max(ui, -vs.u_max), vs.u_max)
+        ui = saturate(ui, vs.u_max)
         u[i] = ui
         st.u[i] = ui
         if vs.order > 0:
