@@ -48,8 +48,7 @@ class Variant(NamedTuple):
         return f"{'valve-aware' if self.aware else 'ideal-valve'}, {self.gain_set}"
 
 
-VARIANTS = (Variant(False, "tuned"), Variant(False, "tuned_valve"), Variant(True, "tuned"),
-            Variant(True, "tuned_valve"))
+VARIANTS = tuple(Variant(aware, g) for aware in (False, True) for g in GAIN_SETS)
 TABLE_BANDWIDTHS = (0.0, 300.0, 150.0, 80.0)                      # [Hz]; 0 the ideal valve
 README_CASES = ("no_load", "load", "noise")                        # the study's cases, the README's rows
 README_BANDWIDTH = 80.0                                            # [Hz] the README's realistic valve
@@ -94,6 +93,11 @@ def scenario(controller: str, gain_set: str, fields: dict, case: str = CASE, mac
     return sc
 
 
+def variant_scenario(controller: str, v: Variant, fields: dict, told: dict, case: str = CASE, machine: str = "arm"):
+    """:func:`scenario` of variant ``v``: its gain set, and the spool ``told`` where it is valve-aware."""
+    return scenario(controller, v.gain_set, fields, case, machine, told if v.aware else None)
+
+
 def has_variant(controller: str, v: Variant, machine: str = "arm") -> bool:
     """Whether ``controller`` has gain set ``v.gain_set`` on ``machine`` and, for a valve-aware variant, a valve
     step."""
@@ -110,16 +114,13 @@ def jobs(controllers) -> list:
             if not has_variant(c, v):
                 continue
             for bw in sorted(set(TABLE_BANDWIDTHS) | set(SWEEP_BANDWIDTHS)):
-                out["sweep", bw, c, v] = scenario(c, v.gain_set, valve_fields(bw),
-                                                  told=valve_fields(bw) if v.aware else None)
+                out["sweep", bw, c, v] = variant_scenario(c, v, valve_fields(bw), valve_fields(bw))
             for label, machine, case, fields, told in HELDOUT:
                 if has_variant(c, v, machine):
-                    out["heldout", label, c, v] = scenario(c, v.gain_set, fields, case, machine,
-                                                           told if v.aware else None)
+                    out["heldout", label, c, v] = variant_scenario(c, v, fields, told, case, machine)
         for case in README_CASES[1:]:     # case 1's are the sweep's
             for bw, v in ((0.0, VARIANTS[0]), (README_BANDWIDTH, VARIANTS[0]), (README_BANDWIDTH, realistic(c))):
-                out[readme_key(case, bw, c, v)] = scenario(c, v.gain_set, valve_fields(bw), case,
-                                                           told=valve_fields(bw) if v.aware else None)
+                out[readme_key(case, bw, c, v)] = variant_scenario(c, v, valve_fields(bw), valve_fields(bw), case)
     return out
 
 
