@@ -158,6 +158,12 @@ def start_options(name: str, source: str, machine: str = PAPER_MACHINE) -> dict:
     return controller_options(name, c.gain_set, c.gains, load_machine(machine).label())[1]
 
 
+def start_params(name: str, space: dict[str, Gain], starts, paper: dict, machine: str = PAPER_MACHINE) -> list[dict]:
+    """Optuna parameters of each start source (:func:`start_options`, then :func:`params_of_options` with the
+    paper gains' parameters ``paper`` for what a source lacks)."""
+    return [params_of_options(space, start_options(name, source, machine), paper) for source in starts]
+
+
 def default_params_of(name: str, space: dict[str, Gain], machine: str = PAPER_MACHINE) -> dict:
     """The controller's paper gains as Optuna parameters, clipped into the search ranges (on a machine
     whose joints are not the paper arm's three, the defaults the controller takes for it: its
@@ -295,11 +301,9 @@ def checked_space(name: str, machine: str = PAPER_MACHINE, plant: dict | None = 
     naming what is wrong)."""
     training_cases(machine)
     space = search_space(name, machine, nominal)
-    training_scenarios(name, paper_options(name, space, machine), machine, plant, nominal)
-    for source in starts:
-        training_scenarios(name, options_from_params(space, params_of_options(
-            space, start_options(name, source, machine), default_params_of(name, space, machine))), machine, plant,
-            nominal)
+    paper = default_params_of(name, space, machine)
+    for params in [paper, *start_params(name, space, starts, paper, machine)]:
+        training_scenarios(name, options_from_params(space, params), machine, plant, nominal)
     return space
 
 
@@ -327,9 +331,8 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
     sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)   # constraints: Trial.set_constraint
     study = optuna.create_study(direction="minimize", sampler=sampler, study_name=f"hydroarc-{name}")
     paper = default_params_of(name, space, machine)
-    study.enqueue_trial(paper)
-    for source in starts:
-        study.enqueue_trial(params_of_options(space, start_options(name, source, machine), paper))
+    for params in [paper, *start_params(name, space, starts, paper, machine)]:
+        study.enqueue_trial(params)
     history = []
     t0 = time.perf_counter()
     for k in range(trials):
