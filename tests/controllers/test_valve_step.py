@@ -27,6 +27,21 @@ DT = 1e-3
 VALVE_AWARE = ("backstepping", "independent", "observer", "overparam")
 
 
+SUB = 8   # the plant's spool on the plant's own step, DT / 8
+
+
+def plant_spool(vs):
+    """The plant's spool of ``vs``'s model on the plant's step: a function advancing a (2,) state over one
+    controller period under a held command."""
+    co = spool_coefficients(vs.order, vs.omega, vs.zeta, DT / SUB)
+
+    def advance(state, u):
+        for _ in range(SUB):
+            state[:] = spool_step(vs.order, state[0], state[1], u, *co, vs.u_max)
+
+    return advance
+
+
 def told(bandwidth=80.0, model="second_order", damping=0.7):
     return nominal_model(valve=dict(valve_bandwidth_hz=bandwidth, valve_damping=damping, valve_model=model))
 
@@ -87,8 +102,7 @@ def test_the_command_is_the_spools_inverse_and_the_spool_follows(model, inverse_
     vs = valve_step_constants(told(model=model), DT, valve_bandwidth_error=0.0)
     st = valve_step_state(vs)
     w, zeta, f = vs.omega, vs.zeta, 5.0
-    sub = 8   # the plant's spool on the plant's own step, DT / 8
-    co = spool_coefficients(vs.order, w, zeta, DT / sub)
+    advance = plant_spool(vs)
     driven, plain = np.zeros(2), np.zeros(2)
     inv_err, err_step, err_plain = [], [], []
     for k in range(1000):
@@ -98,9 +112,8 @@ def test_the_command_is_the_spools_inverse_and_the_spool_follows(model, inverse_
         u = valve_step(vs, st, xd, np.zeros(3))
         d1, d2 = 2 * np.pi * f * c, -(2 * np.pi * f) ** 2 * s
         inverse = s + (2 * zeta * d1 / w + d2 / w**2 if vs.order == 2 else d1 / w)
-        for _ in range(sub):
-            driven[:] = spool_step(vs.order, driven[0], driven[1], u[0], *co, 10.0)
-            plain[:] = spool_step(vs.order, plain[0], plain[1], xd[0], *co, 10.0)
+        advance(driven, u[0])
+        advance(plain, xd[0])
         if k > 200:
             target = np.sin(2 * np.pi * f * (t + DT))
             inv_err.append(abs(u[0] - inverse))
@@ -221,17 +234,14 @@ def test_a_spool_with_deadband_and_delay_follows_when_told(told_delay, told_dead
     valve.update({"valve_deadband": db} if told_deadband else {})
     vs = valve_step_constants(nominal_model(valve=valve), DT, valve_bandwidth_error=0.0)
     st = valve_step_state(vs)
-    sub = 8
-    co = spool_coefficients(vs.order, vs.omega, vs.zeta, DT / sub)
+    advance = plant_spool(vs)
     spool, line = np.zeros(2), deque([0.0] * round(delay / DT))
     err = []
     for k in range(1000):
         t = k * DT
         u = valve_step(vs, st, np.full(3, np.sin(2 * np.pi * 5.0 * t)), np.zeros(3))
         line.append(u[0])
-        held = line.popleft()
-        for _ in range(sub):
-            spool[:] = spool_step(vs.order, spool[0], spool[1], held, *co, 10.0)
+        advance(spool, line.popleft())
         if k > 200:
             err.append(abs(valve_opening(spool[0], db) - np.sin(2 * np.pi * 5.0 * (t + DT))))
     assert (max(err) < bound) if bound > 0 else (max(err) > -bound)
