@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.arm.dynamics import rigid_body_terms_dm
+from hydroarc_mj.arm.dynamics import christoffel_matrix, configuration_terms, rigid_body_terms_dm
 from hydroarc_mj.control.controller import Controller
 
 from .common import JointOptions, gain, name_token
@@ -67,66 +67,101 @@ def virtual_control_terms(Mc, ML, Cc, CL, Gc, GL, dx, q, qd, th, r0, r1, r2, k1,
 @njit(cache=True)
 def virtual_control_rate(chain, q, qd, th, r0, r1, r2, dq, dqd, dth, dr0, dr1, dr2, k1, K2, Ks2):
     """(P_Ld, directional derivative of P_Ld along (dq, dqd, dth, dr0, dr1, dr2)), by complex step."""
-    P, dP, _, _ = virtual_control_rate_mass(chain, q, qd, th, r0, r1, r2, dq, dqd, dth, dr0, dr1, dr2, k1, K2, Ks2)
-    return P, dP
+    cterms = configuration_pass(chain, q, dq)
+    return virtual_control_from_pass(cterms, q, dq, qd, dqd, th, dth, r0, r1, r2, dr0, dr1, dr2, k1, K2, Ks2)
 
 
 @njit(cache=True)
-def virtual_control_rate_mass(chain, q, qd, th, r0, r1, r2, dq, dqd, dth, dr0, dr1, dr2, k1, K2, Ks2):
-    """:func:`virtual_control_rate` and the complex mass-matrix terms (Mc, ML) at q + i h dq it computed on
-    the way (what the kernels call: the overparametrizing law takes its d|M|/dt from them)."""
-    h = CS_STEP
-    c = 1j * h
-    qc = q + c * dq
-    qdc = qd + c * dqd
-    Mc, ML, Cc, CL, Gc, GL, x, dx, _, _ = rigid_body_terms_dm(chain, qc, qdc)
-    P = virtual_control_terms(Mc, ML, Cc, CL, Gc, GL, dx, qc, qdc, th + c * dth, r0 + c * dr0, r1 + c * dr1,
-                              r2 + c * dr2, k1, K2, Ks2)
-    return P.real, P.imag / h, Mc, ML
+def configuration_pass(chain, q, dq):
+    """The configuration terms (Mc, ML, Gc, GL, x, dxdq, dMc, dML) at q + i h dq: the one pass through the
+    kinematics a law needs per sample.
 
-
-@njit(cache=True)
-def virtual_control_qd_jacobian(Mc, ML, dMc, dML, Gc, GL, dx, q, qd, th, r0, r1, r2, k1, K2, Ks2):
-    """W = dP_Ld/dqd (n, n) at (q, qd, th, reference), by the complex step along each qd_j.
-
-    The same numbers as :func:`virtual_control_rate` along (0, e_j, 0, 0, 0, 0), from the float
-    rigid-body terms at (q, qd) (:func:`~hydroarc_mj.arm.dynamics.rigid_body_terms_dm`): along qd only
-    C(q, qd) and the errors carry an imaginary part, and a complex pass through the kinematics at
-    q + 0i computes, in its real parts, exactly the float terms (its imaginary parts stay zero), so
-    only C and the last step are taken in complex arithmetic.
+    Its real parts are the float terms at q (:func:`real_terms`), its imaginary parts / h their derivatives
+    along dq; C(q, qd) and P_Ld follow from it for any velocity and any direction of the velocity
+    (:func:`virtual_control_from_pass`), so a law can compute what sets that direction (an acceleration, an
+    adaptation rate) from the real parts first. The order of the operations is that of the complex pass
+    through :func:`~hydroarc_mj.arm.dynamics.rigid_body_terms_dm` (the same numbers).
     """
     h = CS_STEP
-    c = 1j * h
-    n = qd.shape[0]
+    n = q.shape[0]
+    qc = np.empty(n, dtype=np.complex128)
+    for i in range(n):
+        qc[i] = complex(q[i], h * dq[i])
+    return configuration_terms(chain, qc)
+
+
+@njit(cache=True)
+def real_terms(cterms, qd):
+    """(Mc, ML, Cc, CL, Gc, GL, x, dxdq, dMc, dML) at (q, qd), as :func:`~hydroarc_mj.arm.dynamics.rigid_body_terms_dm`
+    computes them, from the real parts of a :func:`configuration_pass` at q.
+
+    A real part is the float computation's own number (the complex products drop terms of relative size
+    h^2 = 1e-60): bit for bit where the float term is nonzero, below 1e-60 in absolute value where it is an
+    exact zero (tests/controllers/test_law_pass.py).
+    """
+    Mc, ML, Gc, GL, x, dx, dMc, dML = cterms
+    dMr, dMLr = dMc.real.copy(), dML.real.copy()
+    return (Mc.real.copy(), ML.real.copy(), christoffel_matrix(dMr, qd), christoffel_matrix(dMLr, qd),
+            Gc.real.copy(), GL.real.copy(), x.real.copy(), dx.real.copy(), dMr, dMLr)
+
+
+@njit(cache=True)
+def virtual_control_from_pass(cterms, q, dq, qd, dqd, th, dth, r0, r1, r2, dr0, dr1, dr2, k1, K2, Ks2):
+    """(P_Ld, its derivative along (dq, dqd, dth, dr0, dr1, dr2)) at (q, qd, th, reference) from the
+    :func:`configuration_pass` at q along dq: C(q + i h dq, qd + i h dqd) from its dM, then eq. (11)."""
+    h = CS_STEP
+    n = q.shape[0]
+    qc = np.empty(n, dtype=np.complex128)
+    qdc = np.empty(n, dtype=np.complex128)
+    rc = np.empty((3, n), dtype=np.complex128)
+    for i in range(n):
+        qc[i] = complex(q[i], h * dq[i])
+        qdc[i] = complex(qd[i], h * dqd[i])
+        rc[0, i] = complex(r0[i], h * dr0[i])
+        rc[1, i] = complex(r1[i], h * dr1[i])
+        rc[2, i] = complex(r2[i], h * dr2[i])
+    thc = np.empty(th.shape[0], dtype=np.complex128)
+    for i in range(th.shape[0]):
+        thc[i] = complex(th[i], h * dth[i])
+    Mc, ML, Gc, GL, x, dx, dMc, dML = cterms
+    Cc = christoffel_matrix(dMc, qdc)
+    CL = christoffel_matrix(dML, qdc)
+    P = virtual_control_terms(Mc, ML, Cc, CL, Gc, GL, dx, qc, qdc, thc, rc[0], rc[1], rc[2], k1, K2, Ks2)
+    return P.real.copy(), P.imag / h
+
+
+@njit(cache=True)
+def virtual_control_qd_jacobian(Mc, ML, dMc, dML, dx, q, qd, th, r0, r1, r2, k1, K2, Ks2):
+    """W = dP_Ld/dqd (n, n) at (q, qd, th, reference), in closed form from the float terms at q.
+
+    In eq. (11) qd enters through C(q, qd) qd_r, qdd_r = qdd_d - k1 (qd - qd_d) and z2 = qd - qd_r (qd_r does not
+    depend on qd), and the Christoffel symbols Gamma_ijk are symmetric in j, k, so d(C(q, qd) qd_r)/dqd = C(q, qd_r):
+
+        W_ij = [C(q, qd_r)_ij - k1 M_ij - (K2_i + Ks2_i) delta_ij] / (dx/dq)_ii,  M = Mc + ML m_L, C = Cc + CL m_L.
+
+    Each entry is evaluated as the complex step along qd_j evaluates its imaginary part (every term scaled by
+    h and the sum divided by h at the end, the products and sums in that order), so W is bit for bit the
+    complex step's (tests/controllers/test_law_pass.py), at a fifth of its cost: the overparametrizing law
+    amplifies round-off (tests/verify/test_regression.py), and its published runs stay what they were.
+    """
+    h = CS_STEP
+    z1, z2, qr1, qr2 = step1_errors(q, qd, r0, r1, r2, k1)
+    m = th[0]
+    n = q.shape[0]
+    kh = -(k1 * h)          # the imaginary part of qdd_r along qd_j
     W = np.empty((n, n))
-    e = np.zeros(n)
     for j in range(n):
         for i in range(n):
-            e[i] = 0.0
-        e[j] = 1.0
-        qdc = qd + c * e
-        Cc = christoffel_along(dMc, qdc)
-        CL = christoffel_along(dML, qdc)
-        P = virtual_control_terms(Mc, ML, Cc, CL, Gc, GL, dx, q, qdc, th, r0, r1, r2, k1, K2, Ks2)
-        col = P.imag / h
-        for i in range(n):
-            W[i, j] = col[i]
+            cq = 0.0        # Im(C(q, qd + i h e_j) qd_r)_i, C's column sums in the order of christoffel_matrix
+            for jj in range(n):
+                ac = 0.5 * (dMc[j, i, jj] + dMc[jj, i, j] - dMc[i, jj, j])
+                al = 0.5 * (dML[j, i, jj] + dML[jj, i, j] - dML[i, jj, j])
+                cq += (ac * h + (al * h) * m) * qr1[jj]
+            tau = (Mc[i, j] + ML[i, j] * m) * kh + cq
+            if i == j:
+                tau -= (K2[i] + Ks2[i]) * h
+            W[i, j] = (tau / dx[i, i]) / h
     return W
-
-
-@njit(cache=True, inline='always')
-def christoffel_along(dM, qd):
-    """:func:`~hydroarc_mj.arm.dynamics.christoffel_matrix` with the dtype of qd (a float dM along a
-    complex qd: the same operations as with dM + 0i)."""
-    n = qd.shape[0]
-    C = np.zeros((n, n), dtype=qd.dtype)
-    for i in range(n):
-        for j in range(n):
-            s = 0.0 * C[0, 0]
-            for k in range(n):
-                s += 0.5 * (dM[k, i, j] + dM[j, i, k] - dM[i, j, k]) * qd[k]
-            C[i, j] = s
-    return C
 
 
 def virtual_control_jacobians(chain, q, qd, th, ref, k1, K2, Ks2):

@@ -46,11 +46,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from hydroarc_mj.arm.dynamics import rigid_body_terms
 from hydroarc_mj.arm.linalg import solve
 from hydroarc_mj.control.controller import Controller, Gain, Kernel, Measurement, NominalModel, no_theta
 
-from .arc_core import step1_errors, step1_theta_names, virtual_control_rate
+from .arc_core import configuration_pass, real_terms, step1_errors, step1_theta_names, virtual_control_from_pass
 from .common import JointOptions, choice, compressibility_flow, gain, joint_space, valve_command
 from .gain_sets import CommittedGains
 from .valve_step import (
@@ -110,17 +109,18 @@ def backstepping_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     """
     P_L = hyd.A1 * P1 - hyd.A2 * P2
     r0, r1, r2, r3 = ref[0], ref[1], ref[2], ref[3]
-    Mc, ML, Cc, CL, Gc, GL, x, dx = rigid_body_terms(chain, q, qd)
+    # one pass through the kinematics: its real parts are the float terms at (q, qd)
+    cterms = configuration_pass(chain, q, qd)
+    Mc, ML, Cc, CL, Gc, GL, x, dx, _, _ = real_terms(cterms, qd)
     z1, z2, qr1, qr2 = step1_errors(q, qd, r0, r1, r2, g.k1)
     if g.model_accel > 0.0:
         qdd = model_acceleration(Mc, ML, Cc, CL, Gc, GL, dx, qd, P_L, g.theta)
     else:
         qdd = qr2
     n = q.shape[0]
-    zero_n = np.zeros(n)
     # P_Ld and its derivative along (qd, the acceleration chosen above, reference), theta fixed (K_s2 = 0)
-    PLd, PLd_rate = virtual_control_rate(chain, q, qd, g.theta, r0, r1, r2, qd, qdd, np.zeros(n + 1), r1, r2, r3,
-                                         g.k1, g.K2, zero_n)
+    PLd, PLd_rate = virtual_control_from_pass(cterms, q, qd, qd, qdd, g.theta, np.zeros(n + 1), r0, r1, r2, r1, r2,
+                                              r3, g.k1, g.K2, np.zeros(n))
     J = np.empty(n)
     for i in range(n):
         J[i] = dx[i, i]

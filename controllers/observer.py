@@ -53,7 +53,14 @@ from hydroarc_mj.arm.dynamics import rigid_body_terms_dm
 from hydroarc_mj.arm.linalg import solve
 from hydroarc_mj.control.controller import Gain, Kernel, Measurement
 
-from .arc_core import Step1ARC, step1_regressor_terms, step1_theta_names, virtual_control_rate_mass
+from .arc_core import (
+    Step1ARC,
+    configuration_pass,
+    real_terms,
+    step1_regressor_terms,
+    step1_theta_names,
+    virtual_control_from_pass,
+)
 from .common import (
     choice,
     compressibility_flow,
@@ -329,8 +336,10 @@ def observer_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     r0, r1, r2, r3 = ref[0], ref[1], ref[2], ref[3]
     # observer, eqs. (14)-(18)
     eo1 = q - y
-    # one evaluation of the rigid-body terms at (q, qd) serves the observer, step 1 and the geometry
-    Mc, ML, Cc, CL, Gc, GL, x, dx, _, _ = rigid_body_terms_dm(chain, q, qd)
+    # one pass through the kinematics at q + i h qd serves the observer, step 1, the geometry (its real
+    # parts: the float terms at (q, qd)) and the rate of P^_Ld (its imaginary parts)
+    cterms = configuration_pass(chain, q, qd)
+    Mc, ML, Cc, CL, Gc, GL, x, dx, _, _ = real_terms(cterms, qd)
     yddr, w, eo2 = _observer_accel_terms(Mc, ML, Cc, CL, Gc, GL, dx, qd, ydr, P_L, theta_bar, g.Ko2 + g.kos, g.dt)
     # step 1 adaptation function tau_2 = phi_2' z2 (measured velocity)
     phi2, z2 = step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, g.k1)
@@ -348,8 +357,8 @@ def observer_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     # P^_Ld and its exact time derivative along (qd, yddot_r, theta^-dot, reference); with
     # measured_velocity P_Ld is taken at the measured qd, its qd-derivative still along yddot_r
     v = qd if g.measured_velocity > 0.0 else ydr
-    PLd, PLd_rate, _, _ = virtual_control_rate_mass(chain, q, v, theta, r0, r1, r2, qd, yddr, theta_rate_proj, r1,
-                                                    r2, r3, g.k1, g.K2, g.Ks2)
+    PLd, PLd_rate = virtual_control_from_pass(cterms, q, qd, v, yddr, theta, theta_rate_proj, r0, r1, r2, r1, r2, r3,
+                                              g.k1, g.K2, g.Ks2)
     n = q.shape[0]
     J = np.empty(n)
     for i in range(n):

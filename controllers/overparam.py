@@ -48,10 +48,12 @@ from hydroarc_mj.control.controller import Gain, Kernel, Measurement
 from .arc_core import (
     CS_STEP,
     Step1ARC,
+    configuration_pass,
+    real_terms,
     step1_regressor_terms,
     step1_theta_names,
+    virtual_control_from_pass,
     virtual_control_qd_jacobian,
-    virtual_control_rate_mass,
 )
 from .common import (
     compressibility_flow,
@@ -376,8 +378,10 @@ def overparam_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     theta, beta, k1, K2, Ks2 = state.theta, state.beta, g.k1, g.K2, g.Ks2
     P_L = hyd.A1 * P1 - hyd.A2 * P2
     r0, r1, r2, r3 = ref[0], ref[1], ref[2], ref[3]
-    # one evaluation of the rigid-body terms at (q, qd) serves step 1, the adjugate model and the geometry
-    Mc, ML, Cc, CL, Gc, GL, x, dx, dMc, dML = rigid_body_terms_dm(chain, q, qd)
+    # one pass through the kinematics at q + i h qd serves step 1, the adjugate model, the geometry (its
+    # real parts: the float terms at (q, qd)), the rate of P_Ld and d|M|/dt (its imaginary parts)
+    cterms = configuration_pass(chain, q, qd)
+    Mc, ML, Cc, CL, Gc, GL, x, dx, dMc, dML = real_terms(cterms, qd)
     phi2, z2 = step1_regressor_terms(ML, CL, GL, q, qd, r0, r1, r2, k1)
     # the products by numpy's BLAS, as numpy evaluates them (the overparametrizing law amplifies
     # round-off, see tests/verify/test_regression.py)
@@ -390,11 +394,10 @@ def overparam_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     theta_rate = project_rate(theta, theta_rate, g.lo, g.hi)
     n = q.shape[0]
     z0 = np.zeros(n)
-    # D = dP/dq qd + dP/dtheta theta-dot + dP/dt ; W = dP/dqd (exact, complex step)
-    # its complex pass is at q + i h qd, where d|M|/dt is taken too: its mass-matrix terms serve both
-    PLd, D, Mcc, MLc = virtual_control_rate_mass(chain, q, qd, theta, r0, r1, r2, qd, z0, theta_rate, r1, r2, r3, k1,
-                                                 K2, Ks2)
-    W = virtual_control_qd_jacobian(Mc, ML, dMc, dML, Gc, GL, dx, q, qd, theta, r0, r1, r2, k1, K2, Ks2)
+    # D = dP/dq qd + dP/dtheta theta-dot + dP/dt (exact, complex step); W = dP/dqd (closed form)
+    PLd, D = virtual_control_from_pass(cterms, q, qd, qd, z0, theta, theta_rate, r0, r1, r2, r1, r2, r3, k1, K2, Ks2)
+    Mcc, MLc = cterms[0], cterms[1]
+    W = virtual_control_qd_jacobian(Mc, ML, dMc, dML, dx, q, qd, theta, r0, r1, r2, k1, K2, Ks2)
     J = np.empty(n)
     for i in range(n):
         J[i] = dx[i, i]

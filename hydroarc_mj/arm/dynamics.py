@@ -478,13 +478,21 @@ def rigid_body_terms(chain, q, qd):
 def rigid_body_terms_dm(chain, q, qd):
     """:func:`rigid_body_terms` and the mass-matrix derivatives it is built from: (Mc, ML, Cc, CL, Gc, GL,
     x, dxdq, dMc, dML), dM[k] = dM/dq_k (what the kernels call: one compiled body for both)."""
+    Mc, ML, Gc, GL, x, dx, dMc, dML = configuration_terms(chain, q)
+    return Mc, ML, christoffel_matrix(dMc, qd), christoffel_matrix(dML, qd), Gc, GL, x, dx, dMc, dML
+
+
+@njit(cache=True)
+def configuration_terms(chain, q):
+    """The terms of :func:`rigid_body_terms_dm` that depend on q alone, from one kinematics pass: (Mc, ML, Gc,
+    GL, x, dxdq, dMc, dML). C(q, qd) is ``christoffel_matrix(dM, qd)`` of them, for any qd."""
     R, p, w, o, Mc, ML, Gc, GL, dMc, dML = _model_terms(chain, q, True)
     nc = chain.L0.shape[0]
     nj = chain.jbody.shape[0]
     x = np.empty(nc, dtype=q.dtype)
     dx = np.empty((nc, nj), dtype=q.dtype)
     _cylinder_terms(chain, q, R, p, w, o, x, dx)
-    return Mc, ML, christoffel_matrix(dMc, qd), christoffel_matrix(dML, qd), Gc, GL, x, dx, dMc, dML
+    return Mc, ML, Gc, GL, x, dx, dMc, dML
 
 
 class ArmDynamics:

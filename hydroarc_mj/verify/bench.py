@@ -21,7 +21,8 @@ What is timed:
 * the plant's integrators: the plant-only limit and every controller's compiled loop at Euler 0.125 ms and at
   RK4 1 ms (``plant.integrator``), interleaved, the fastest and the median of the repeats (``--schemes`` alone);
 * each controller's law alone: its compiled step function called on the measurements of its own run,
-  in a compiled loop (what the law costs per sample inside the closed loop);
+  in a compiled loop (what the law costs per sample inside the closed loop), the laws interleaved round by
+  round, the fastest of the rounds (``--laws`` alone: at least 15 rounds, the fastest and the median);
 * the Gymnasium environments (:mod:`hydroarc_mj.verify.env_bench`): a single env's overhead over the
   compiled closed loop, the vector env on one thread and on two;
 * batches: independent full runs (every controller on two cases) through
@@ -323,11 +324,14 @@ def write_scheme_docs(root, lines: list[str], repeats: int) -> None:
 
 
 def law_times(runs: dict, repeats: int) -> dict:
-    """Per-sample cost [s] of each controller's compiled law, on the measurements of its own run."""
+    """Per-sample cost [s] of each controller's compiled law on the measurements of its own run: {controller:
+    dict(best=, median=)} over ``repeats`` interleaved rounds (each round times every law once over its whole run,
+    the laws in turn, so that a busy moment of the machine falls on all of them alike). A law state advances
+    from round to round on the same measurements: what it costs, not what it computes, is timed."""
     from hydroarc_mj.control.controller import Measurement
     from hydroarc_mj.run.motion import ReferenceMotion
 
-    out = {}
+    data = {}
     for c, res in runs.items():
         ctrl = _ctrl(c)
         if type(ctrl).kernel is Controller.kernel:
@@ -337,10 +341,44 @@ def law_times(runs: dict, repeats: int) -> dict:
         ctrl.reset(0.0, Measurement(Q[0], QD[0], PP1[0], PP2[0], ref[0]))
         k = ctrl.kernel()
         _time_law(k.step, k.args, k.state, Q[:2], QD[:2], PP1[:2], PP2[:2], ref[:2], 1)  # compile
-        data = (k.step, k.args, k.state, Q, QD, PP1, PP2, ref, 1)
-        t = median_time(lambda data=data: _time_law(*data), repeats)
-        out[c] = t / Q.shape[0]
-    return out
+        data[c] = (k.step, k.args, k.state, Q, QD, PP1, PP2, ref, 1)
+    times = {c: [] for c in data}
+    for _ in range(repeats):
+        for c, d in data.items():
+            t0 = time.perf_counter()
+            _time_law(*d)
+            times[c].append((time.perf_counter() - t0) / d[3].shape[0])
+    return {c: dict(best=min(v), median=statistics.median(v)) for c, v in times.items()}
+
+
+LAW_BLOCK = "law-bench"
+
+
+def law_report(controllers, repeats: int) -> list[str]:
+    """The laws' section: every compiled law's cost per sample on its own case-1 run, interleaved."""
+    from hydroarc_mj.run.build import run_case
+
+    t = law_times({c: run_case(CASE, c) for c in controllers}, repeats)
+    lines = [f"control laws alone, compiled, on the measurements of their own run of case {CASE}, interleaved over "
+             f"{repeats} rounds: fastest (median) us per sample; {load_average()}"]
+    for c, v in t.items():
+        lines.append(f"  {c:14s} {v['best'] * 1e6:7.2f} ({v['median'] * 1e6:6.2f})")
+    for c in COORDINATED:
+        if c in t:
+            ok = t[c]["best"] * 1e6 <= TARGETS["coordinated_law_us"]
+            lines.append(f"  {c}: {t[c]['best'] * 1e6:.2f} us (<= {TARGETS['coordinated_law_us']:g} us: {verdict(ok)})")
+    lines.append(f"  {load_average()}")
+    return lines
+
+
+def write_law_docs(root, lines: list[str]) -> None:
+    """The laws' section, with the machine, into the law-bench block under ``root``."""
+    import numba
+
+    from hydroarc_mj.reports.docs_tables import write_block
+
+    head = f"MuJoCo {mujoco.__version__}, numba {numba.__version__}, {os.cpu_count()} cores"
+    write_block(root, LAW_BLOCK, "```\n" + "\n".join([head, *lines]) + "\n```\n")
 
 
 def _cpu() -> float:
@@ -486,14 +524,18 @@ def main(argv=None) -> int:
     ap.add_argument("--envs", action="store_true", help="only the Gymnasium environments' section")
     ap.add_argument("--schemes", action="store_true", help="only the plant integrators' section (Euler 0.125 ms "
                                                            "against RK4 1 ms)")
+    ap.add_argument("--laws", action="store_true", help="only the control laws' cost per sample (at least 15 "
+                                                        "interleaved rounds)")
     ap.add_argument("--docs", type=Path, nargs="?", const=Path("."), default=None, metavar="ROOT",
-                    help="also write the environments' and the integrators' sections into README.md and docs/*.md "
-                         "under ROOT (default: here), between their env-bench and scheme-bench markers")
+                    help="also write the environments', the integrators' and the laws' sections into README.md and "
+                         "docs/*.md under ROOT (default: here), between their env-bench, scheme-bench and law-bench "
+                         "markers")
     args = ap.parse_args(argv)
-    if args.docs is not None:
-        check_block(args.docs, SCHEME_BLOCK)
-        if not args.schemes:
-            check_block(args.docs, env_bench.DOCS_BLOCK)
+    if args.docs is not None:      # the blocks this run writes: its section's, or the full run's two
+        blocks = ([LAW_BLOCK] if args.laws else [SCHEME_BLOCK] if args.schemes else [env_bench.DOCS_BLOCK] if args.envs
+                  else [SCHEME_BLOCK, env_bench.DOCS_BLOCK])
+        for block in blocks:
+            check_block(args.docs, block)
     import numba
 
     controllers = registry.names()
@@ -506,6 +548,13 @@ def main(argv=None) -> int:
         print("\n" + "\n".join(env_lines) + "\n\ntargets\n" + "\n".join(env_targets) + f"\n\n{load_average()}")
         if args.docs is not None:
             env_bench.write_docs(args.docs, env_lines, env_targets, repeats)
+        return 0
+
+    if args.laws:
+        lines = law_report(controllers, max(repeats, 15))
+        print("\n" + "\n".join(lines))
+        if args.docs is not None:
+            write_law_docs(args.docs, lines)
         return 0
 
     if args.schemes:
@@ -533,7 +582,7 @@ def main(argv=None) -> int:
 
     cl = closed_loops(controllers, repeats)
     plant_rtf = cl["plant_rtf"]
-    laws = law_times(cl["runs"], repeats)
+    laws = {c: v["best"] for c, v in law_times(cl["runs"], repeats).items()}
     print(f"\nclosed loop, case {CASE}, full reference motion ({cl['duration']:g} s), warm; RTF = simulated s / wall s")
     print(f"  plant-only limit (compiled loop replaying the observer's commands): {plant_rtf:.1f}x real time, "
           f"{1e6 * 1e-3 / plant_rtf:.1f} us per sample")
