@@ -31,6 +31,9 @@ What is timed:
   (:class:`hydroarc_mj.verify.scipy_peer.ScipyPlant`, ``solve_ivp`` from sample to sample, RK45 and LSODA,
   rtol 1e-6) and EXUDYN (:mod:`hydroarc_mj.verify.exudyn_peer`, its ``HydraulicActuatorSimple`` on the same arm;
   skipped, saying so, where exudyn is not installed);
+* the plant and its peers open loop, each at its own best setting (``--peers`` alone,
+  :mod:`hydroarc_mj.verify.peer_settings`): the fastest run within 0.05 % of the motion of a ladder of step
+  sizes and tolerances, scored against a converged solution;
 * cold start: a fresh subprocess from interpreter launch to its run's result with numba's on-disk cache
   as it is; the same with an empty cache (``NUMBA_CACHE_DIR`` a new folder: everything compiles), per
   controller, and the study's compile step (``simulation.warm_up`` with 2 processes, as ``hydroarc study``
@@ -371,14 +374,17 @@ def law_report(controllers, repeats: int) -> list[str]:
     return lines
 
 
-def write_law_docs(root, lines: list[str]) -> None:
-    """The laws' section, with the machine, into the law-bench block under ``root``."""
+PEER_BLOCK = "peer-bench"
+
+
+def write_section(root, block: str, lines: list[str]) -> None:
+    """A section's lines, under a line naming the machine, into ``block`` under ``root``."""
     import numba
 
     from hydroarc_mj.reports.docs_tables import write_block
 
     head = f"MuJoCo {mujoco.__version__}, numba {numba.__version__}, {os.cpu_count()} cores"
-    write_block(root, LAW_BLOCK, "```\n" + "\n".join([head, *lines]) + "\n```\n")
+    write_block(root, block, "```\n" + "\n".join([head, *lines]) + "\n```\n")
 
 
 def _cpu() -> float:
@@ -524,6 +530,8 @@ def main(argv=None) -> int:
     ap.add_argument("--envs", action="store_true", help="only the Gymnasium environments' section")
     ap.add_argument("--schemes", action="store_true", help="only the plant integrators' section (Euler 0.125 ms "
                                                            "against RK4 1 ms)")
+    ap.add_argument("--peers", action="store_true", help="only the plant and its peers open loop, each at its own "
+                                                         "best setting (hydroarc_mj.verify.peer_settings)")
     ap.add_argument("--laws", action="store_true", help="only the control laws' cost per sample (at least 15 "
                                                         "interleaved rounds)")
     ap.add_argument("--docs", type=Path, nargs="?", const=Path("."), default=None, metavar="ROOT",
@@ -532,8 +540,8 @@ def main(argv=None) -> int:
                          "markers")
     args = ap.parse_args(argv)
     if args.docs is not None:      # the blocks this run writes: its section's, or the full run's two
-        blocks = ([LAW_BLOCK] if args.laws else [SCHEME_BLOCK] if args.schemes else [env_bench.DOCS_BLOCK] if args.envs
-                  else [SCHEME_BLOCK, env_bench.DOCS_BLOCK])
+        blocks = ([PEER_BLOCK] if args.peers else [LAW_BLOCK] if args.laws else [SCHEME_BLOCK] if args.schemes
+                  else [env_bench.DOCS_BLOCK] if args.envs else [SCHEME_BLOCK, env_bench.DOCS_BLOCK])
         for block in blocks:
             check_block(args.docs, block)
     import numba
@@ -550,11 +558,20 @@ def main(argv=None) -> int:
             env_bench.write_docs(args.docs, env_lines, env_targets, repeats)
         return 0
 
+    if args.peers:
+        from hydroarc_mj.verify import peer_settings
+
+        lines = peer_settings.report(peer_settings.measure())
+        print("\n" + "\n".join(lines) + f"\n  {load_average()}")
+        if args.docs is not None:
+            write_section(args.docs, PEER_BLOCK, [*lines, f"  {load_average()}"])
+        return 0
+
     if args.laws:
         lines = law_report(controllers, max(repeats, 15))
         print("\n" + "\n".join(lines))
         if args.docs is not None:
-            write_law_docs(args.docs, lines)
+            write_section(args.docs, LAW_BLOCK, lines)
         return 0
 
     if args.schemes:
