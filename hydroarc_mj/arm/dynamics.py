@@ -11,11 +11,12 @@ moved by joint k changes as w_k x (p - o_k)). The numba functions below are writ
 float or complex dtype, so that the controllers can take exact complex-step derivatives through
 them (``hydroarc_mj`` never differentiates numerically elsewhere).
 
-:func:`rigid_body_terms` gives M, C, G and dx/dq from one kinematics pass; the controllers call it
-several times per sample, so it is written in scalar loops (tests/arm/test_model_speedpath.py checks it
-against the plain matrix formulation, ``hydroarc bench`` times the loops that use it). numba's cache does not see
-edits to this file from the modules that call into it: after changing it, clear their caches
-(``__pycache__/*.nbi``) or they keep the old compiled code.
+:func:`rigid_body_terms` gives M, C, G and dx/dq from one kinematics pass; :func:`configuration_terms` the part of
+them that depends on q alone, which the model-based laws take once per sample in complex arithmetic
+(controllers/arc_core.py). Both are written in scalar loops, since the laws' cost per sample is theirs
+(tests/arm/test_model_speedpath.py checks them against the plain matrix formulation, ``hydroarc bench --laws``
+times the laws). numba's cache does not see edits to this file from the modules that call into it: after changing
+it, clear their caches (``__pycache__/*.nbi``) or they keep the old compiled code.
 """
 
 from __future__ import annotations
