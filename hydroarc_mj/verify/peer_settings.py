@@ -5,8 +5,8 @@ run at the loosest tolerance, an implicit integrator at the largest step, that s
 each plant replays one recorded command sequence (the observer's on case 1, the first ``duration`` s, each
 1 ms sample's command held), open loop, at a ladder of its own settings, and each run is scored by its joint
 angles against a converged solution of the same equations: the largest error over the run and the joints,
-relative to the motion's amplitude (the largest joint's). A plant's best
-setting is its fastest run within ACCURACY (the plant's bar against the scipy ODE).
+relative to the motion's amplitude (the largest joint's). A plant's best setting is its fastest run within
+ACCURACY (the plant's bar against the scipy ODE).
 
 * hydroarc (:class:`~hydroarc_mj.arm.plant.HydraulicArm`, the compiled loop): Euler and RK4 at their steps,
   against the scipy ODE of the same equations (DOP853, rtol 1e-10).
@@ -28,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from hydroarc_mj.arm.model import DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP
+from hydroarc_mj.run.simulate import CONTROL_DT
 
 ACCURACY = 5e-4          # of the motion amplitude: the plant's bar against the scipy ODE
 DURATION = 2.0           # [s] replayed
@@ -70,7 +71,7 @@ def best(rows) -> dict | None:
 
 
 def replay_commands(duration: float = DURATION) -> np.ndarray:
-    """The observer's commands on case 1, one row per 1 ms sample, the first ``duration`` s."""
+    """The observer's commands on case 1, one row per controller sample, the first ``duration`` s."""
     from hydroarc_mj.run.build import run_case
 
     return run_case("no_load", "observer", duration=duration).u
@@ -83,7 +84,7 @@ def _label(name: str, h: float) -> str:
 def mujoco_run(u, integrator: str, timestep: float) -> PeerRun:
     from hydroarc_mj.arm.plant import HydraulicArm
     from hydroarc_mj.run.motion import ReferenceMotion
-    from hydroarc_mj.run.simulate import CONTROL_DT, simulate
+    from hydroarc_mj.run.simulate import simulate
     from hydroarc_mj.verify.bench import Replay
 
     arm = HydraulicArm(payload=0.0, timestep=timestep, integrator=integrator)
@@ -95,7 +96,7 @@ def mujoco_run(u, integrator: str, timestep: float) -> PeerRun:
 
 def scipy_run(u, method: str, rtol: float) -> PeerRun:
     from hydroarc_mj.run.motion import ReferenceMotion
-    from hydroarc_mj.run.simulate import CONTROL_DT, simulate
+    from hydroarc_mj.run.simulate import simulate
     from hydroarc_mj.verify.bench import Replay
     from hydroarc_mj.verify.scipy_peer import ScipyPlant
 
@@ -119,7 +120,7 @@ def exudyn_run(u, solver: str, timestep: float) -> PeerRun:
     failed = ""
     t0 = time.perf_counter()
     try:
-        arm.run(n * 1e-3, on_sample)
+        arm.run(n * CONTROL_DT, on_sample, CONTROL_DT)
     except Exception as e:   # EXUDYN raises its own errors when its Newton iterations fail to converge
         failed = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
     wall = time.perf_counter() - t0
@@ -135,7 +136,7 @@ def measure(duration: float = DURATION, mujoco_settings=MUJOCO_SETTINGS, scipy_s
     u = replay_commands(duration)
     ode = scipy_run(u, "DOP853", REFERENCE_RTOL)
     rows = []
-    sim = u.shape[0] * 1e-3
+    sim = u.shape[0] * CONTROL_DT
 
     def add(run_one, setting, ref: np.ndarray) -> None:
         run = min((run_one(u, *setting) for _ in range(repeats)), key=lambda r: r.wall_s)
