@@ -7,6 +7,11 @@ h = 1e-30 the derivative is exact to round-off (it is forward-mode automatic dif
 the imaginary part as the tangent). The time dependence enters through the reference only, so
 dP_Ld/dt is the directional derivative along (qd_d, qdd_d, qddd_d) in the reference arguments.
 
+A law takes one such pass per sample (:func:`configuration_pass`, at q + i h qd): its real parts are the float
+rigid-body terms the rest of the law uses (:func:`real_terms`), and P_Ld's rate along any direction of the
+velocity follows from it (:func:`virtual_control_from_pass`). W = dP_Ld/dqd is in closed form
+(:func:`virtual_control_qd_jacobian`).
+
 Any number n of joints: theta = [m_L, T_n1..n] (1 + n), the compiled functions take n from the shapes of
 q and th; :class:`Step1ARC` reads n from the nominal model.
 """
