@@ -72,13 +72,13 @@ def virtual_control_terms(Mc, ML, Cc, CL, Gc, GL, dx, q, qd, th, r0, r1, r2, k1,
 @njit(cache=True)
 def virtual_control_rate(chain, q, qd, th, r0, r1, r2, dq, dqd, dth, dr0, dr1, dr2, k1, K2, Ks2):
     """(P_Ld, directional derivative of P_Ld along (dq, dqd, dth, dr0, dr1, dr2)), by complex step."""
-    cterms = configuration_pass(chain, q, dq)
-    return virtual_control_from_pass(cterms, q, dq, qd, dqd, th, dth, r0, r1, r2, dr0, dr1, dr2, k1, K2, Ks2)
+    return virtual_control_from_pass(configuration_pass(chain, q, dq), qd, dqd, th, dth, r0, r1, r2, dr0, dr1, dr2, k1,
+                                     K2, Ks2)
 
 
 @njit(cache=True)
 def configuration_pass(chain, q, dq):
-    """The configuration terms (Mc, ML, Gc, GL, x, dxdq, dMc, dML) at q + i h dq: the one pass through the
+    """(q + i h dq, then the configuration terms Mc, ML, Gc, GL, x, dxdq, dMc, dML there): the one pass through the
     kinematics a law needs per sample.
 
     Its real parts are the float terms at q (:func:`real_terms`), its imaginary parts / h their derivatives
@@ -92,7 +92,8 @@ def configuration_pass(chain, q, dq):
     qc = np.empty(n, dtype=np.complex128)
     for i in range(n):
         qc[i] = complex(q[i], h * dq[i])
-    return configuration_terms(chain, qc)
+    Mc, ML, Gc, GL, x, dx, dMc, dML = configuration_terms(chain, qc)
+    return qc, Mc, ML, Gc, GL, x, dx, dMc, dML
 
 
 @njit(cache=True)
@@ -104,23 +105,21 @@ def real_terms(cterms, qd):
     h^2 = 1e-60): bit for bit where the float term is nonzero, below 1e-60 in absolute value where it is an
     exact zero (tests/controllers/test_law_pass.py).
     """
-    Mc, ML, Gc, GL, x, dx, dMc, dML = cterms
+    _, Mc, ML, Gc, GL, x, dx, dMc, dML = cterms
     dMr, dMLr = dMc.real.copy(), dML.real.copy()
     return (Mc.real.copy(), ML.real.copy(), christoffel_matrix(dMr, qd), christoffel_matrix(dMLr, qd),
             Gc.real.copy(), GL.real.copy(), x.real.copy(), dx.real.copy(), dMr, dMLr)
 
 
 @njit(cache=True)
-def virtual_control_from_pass(cterms, q, dq, qd, dqd, th, dth, r0, r1, r2, dr0, dr1, dr2, k1, K2, Ks2):
+def virtual_control_from_pass(cterms, qd, dqd, th, dth, r0, r1, r2, dr0, dr1, dr2, k1, K2, Ks2):
     """(P_Ld, its derivative along (dq, dqd, dth, dr0, dr1, dr2)) at (q, qd, th, reference) from the
     :func:`configuration_pass` at q along dq: C(q + i h dq, qd + i h dqd) from its dM, then eq. (11)."""
     h = CS_STEP
-    n = q.shape[0]
-    qc = np.empty(n, dtype=np.complex128)
+    n = qd.shape[0]
     qdc = np.empty(n, dtype=np.complex128)
     rc = np.empty((3, n), dtype=np.complex128)
     for i in range(n):
-        qc[i] = complex(q[i], h * dq[i])
         qdc[i] = complex(qd[i], h * dqd[i])
         rc[0, i] = complex(r0[i], h * dr0[i])
         rc[1, i] = complex(r1[i], h * dr1[i])
@@ -128,7 +127,7 @@ def virtual_control_from_pass(cterms, q, dq, qd, dqd, th, dth, r0, r1, r2, dr0, 
     thc = np.empty(th.shape[0], dtype=np.complex128)
     for i in range(th.shape[0]):
         thc[i] = complex(th[i], h * dth[i])
-    Mc, ML, Gc, GL, x, dx, dMc, dML = cterms
+    qc, Mc, ML, Gc, GL, x, dx, dMc, dML = cterms
     Cc = christoffel_matrix(dMc, qdc)
     CL = christoffel_matrix(dML, qdc)
     P = virtual_control_terms(Mc, ML, Cc, CL, Gc, GL, dx, qc, qdc, thc, rc[0], rc[1], rc[2], k1, K2, Ks2)

@@ -119,8 +119,8 @@ def backstepping_step(chain, hyd, g, state, q, qd, P1, P2, ref):
         qdd = qr2
     n = q.shape[0]
     # P_Ld and its derivative along (qd, the acceleration chosen above, reference), theta fixed (K_s2 = 0)
-    PLd, PLd_rate = virtual_control_from_pass(cterms, q, qd, qd, qdd, g.theta, np.zeros(n + 1), r0, r1, r2, r1, r2,
-                                              r3, g.k1, g.K2, np.zeros(n))
+    PLd, PLd_rate = virtual_control_from_pass(cterms, qd, qdd, g.theta, np.zeros(n + 1), r0, r1, r2, r1, r2, r3, g.k1,
+                                              g.K2, np.zeros(n))
     J = np.empty(n)
     for i in range(n):
         J[i] = dx[i, i]

@@ -357,8 +357,8 @@ def observer_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     # P^_Ld and its exact time derivative along (qd, yddot_r, theta^-dot, reference); with
     # measured_velocity P_Ld is taken at the measured qd, its qd-derivative still along yddot_r
     v = qd if g.measured_velocity > 0.0 else ydr
-    PLd, PLd_rate = virtual_control_from_pass(cterms, q, qd, v, yddr, theta, theta_rate_proj, r0, r1, r2, r1, r2, r3,
-                                              g.k1, g.K2, g.Ks2)
+    PLd, PLd_rate = virtual_control_from_pass(cterms, v, yddr, theta, theta_rate_proj, r0, r1, r2, r1, r2, r3, g.k1,
+                                              g.K2, g.Ks2)
     n = q.shape[0]
     J = np.empty(n)
     for i in range(n):

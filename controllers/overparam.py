@@ -395,8 +395,8 @@ def overparam_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     n = q.shape[0]
     z0 = np.zeros(n)
     # D = dP/dq qd + dP/dtheta theta-dot + dP/dt (exact, complex step); W = dP/dqd (closed form)
-    PLd, D = virtual_control_from_pass(cterms, q, qd, qd, z0, theta, theta_rate, r0, r1, r2, r1, r2, r3, k1, K2, Ks2)
-    Mcc, MLc = cterms[0], cterms[1]
+    PLd, D = virtual_control_from_pass(cterms, qd, z0, theta, theta_rate, r0, r1, r2, r1, r2, r3, k1, K2, Ks2)
+    Mcc, MLc = cterms[1], cterms[2]    # the complex mass-matrix terms at q + i h qd
     W = virtual_control_qd_jacobian(Mc, ML, dMc, dML, dx, q, qd, theta, r0, r1, r2, k1, K2, Ks2)
     J = np.empty(n)
     for i in range(n):

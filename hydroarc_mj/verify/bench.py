@@ -535,9 +535,9 @@ def main(argv=None) -> int:
     ap.add_argument("--laws", action="store_true", help="only the control laws' cost per sample (at least 15 "
                                                         "interleaved rounds)")
     ap.add_argument("--docs", type=Path, nargs="?", const=Path("."), default=None, metavar="ROOT",
-                    help="also write the environments', the integrators' and the laws' sections into README.md and "
-                         "docs/*.md under ROOT (default: here), between their env-bench, scheme-bench and law-bench "
-                         "markers")
+                    help="also write the environments', the integrators', the laws' and the peers' sections into "
+                         "README.md and docs/*.md under ROOT (default: here), between their env-bench, scheme-bench, "
+                         "law-bench and peer-bench markers")
     args = ap.parse_args(argv)
     if args.docs is not None:      # the blocks this run writes: its section's, or the full run's two
         blocks = ([PEER_BLOCK] if args.peers else [LAW_BLOCK] if args.laws else [SCHEME_BLOCK] if args.schemes
@@ -561,10 +561,10 @@ def main(argv=None) -> int:
     if args.peers:
         from hydroarc_mj.verify import peer_settings
 
-        lines = peer_settings.report(peer_settings.measure())
-        print("\n" + "\n".join(lines) + f"\n  {load_average()}")
+        lines = [*peer_settings.report(peer_settings.measure()), f"  {load_average()}"]
+        print("\n" + "\n".join(lines))
         if args.docs is not None:
-            write_section(args.docs, PEER_BLOCK, [*lines, f"  {load_average()}"])
+            write_section(args.docs, PEER_BLOCK, lines)
         return 0
 
     if args.laws:

@@ -111,7 +111,7 @@ def exudyn_run(u, solver: str, timestep: float) -> PeerRun:
 
     arm = ExudynArm(q=ReferenceMotion().q_start, timestep=timestep, solver=solver)
     n = u.shape[0]
-    q = np.full((n + 1, 3), np.nan)
+    q = np.full((n, 3), np.nan)     # at the samples 0 .. n - 1, where the commands are set
 
     def on_sample(k, t):
         q[k] = arm.state()[0]
@@ -124,8 +124,7 @@ def exudyn_run(u, solver: str, timestep: float) -> PeerRun:
     except Exception as e:   # EXUDYN raises its own errors when its Newton iterations fail to converge
         failed = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
     wall = time.perf_counter() - t0
-    q[n] = arm.state()[0]
-    return PeerRun("EXUDYN", _label(solver, timestep), q[:n], wall, failed)
+    return PeerRun("EXUDYN", _label(solver, timestep), q, wall, failed)
 
 
 def measure(duration: float = DURATION, mujoco_settings=MUJOCO_SETTINGS, scipy_settings=SCIPY_SETTINGS,
@@ -149,14 +148,14 @@ def measure(duration: float = DURATION, mujoco_settings=MUJOCO_SETTINGS, scipy_s
         add(scipy_run, setting, ode.q)
     try:
         import exudyn  # noqa: F401
+        installed = True
     except ImportError:
-        return dict(rows=rows, exudyn=False, duration=duration, repeats=repeats)
-    if not exudyn_settings:
-        return dict(rows=rows, exudyn=True, duration=duration, repeats=repeats)
-    own = exudyn_run(u, *EXUDYN_REFERENCE)
-    for setting in exudyn_settings:
-        add(exudyn_run, setting, own.q)
-    return dict(rows=rows, exudyn=True, duration=duration, repeats=repeats)
+        installed = False
+    if installed and exudyn_settings:
+        own = exudyn_run(u, *EXUDYN_REFERENCE)
+        for setting in exudyn_settings:
+            add(exudyn_run, setting, own.q)
+    return dict(rows=rows, exudyn=installed, duration=duration, repeats=repeats)
 
 
 def report(result: dict) -> list[str]:

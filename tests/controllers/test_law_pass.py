@@ -68,8 +68,8 @@ def test_the_rate_from_the_pass_is_the_complex_pass_through_the_whole_model(chai
     for s in states(chain, 100, seed=1):
         q, qd, dqd, th, dth, (r0, r1, r2, r3) = s["q"], s["qd"], s["dqd"], s["th"], s["dth"], s["ref"]
         gains = (s["k1"], s["K2"], s["Ks2"])
-        P, rate = virtual_control_from_pass(configuration_pass(chain, q, qd), q, qd, qd, dqd, th, dth, r0, r1, r2,
-                                            r1, r2, r3, *gains)
+        P, rate = virtual_control_from_pass(configuration_pass(chain, q, qd), qd, dqd, th, dth, r0, r1, r2, r1, r2,
+                                            r3, *gains)
         qc, qdc = q + 1j * h * qd, qd + 1j * h * dqd
         Mc, ML, Cc, CL, Gc, GL, x, dx, _, _ = rigid_body_terms_dm(chain, qc, qdc)
         ref = (r0 + 1j * h * r1, r1 + 1j * h * r2, r2 + 1j * h * r3)
