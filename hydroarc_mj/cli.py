@@ -551,6 +551,13 @@ def _add_tune(sub) -> None:
     p.add_argument("--start", nargs="+", default=[], metavar="SOURCE",
                    help="trials right after the paper gains': a gain set of the controller (tuned, tuned_valve) "
                         "or a scenario file whose controller it is (its gains), each clipped into the ranges")
+    p.add_argument("--narrow", type=float, default=None, metavar="FRACTION",
+                   help="search only the box the starts span, widened on each side by FRACTION (0-1] of each "
+                        "range (on its log scale where the range is log)")
+    p.add_argument("--hold", default=None, metavar="SET",
+                   help="also run the training cases on the machine's own plant (without --plant, told nothing "
+                        "more) and keep their objective within the protocol's hold ratio of gain set SET's there "
+                        "(constraint 'hold': tuning.HOLD_RATIO, docs/fair-comparison.md)")
     _add_cluster_options(p)
     p.add_argument("--update", type=Path, default=None,
                    help="also merge the record into this gain file (controllers/tuned_gains.toml for the arm, "
@@ -583,7 +590,7 @@ def _tune(args) -> int:
     try:
         plant = plant_fields(args.plant)
         told = plant_fields(args.nominal, "--nominal")
-        checked_space(args.controller, args.machine, plant, told, tuple(args.start))
+        checked_space(args.controller, args.machine, plant, told, tuple(args.start), args.narrow, args.hold)
     except (TuningError, ValueError) as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -593,7 +600,8 @@ def _tune(args) -> int:
     try:
         with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
             report = tune(args.controller, args.trials, args.out, args.seed, executor, command=command,
-                          machine=args.machine, plant=plant, nominal=told, starts=tuple(args.start))
+                          machine=args.machine, plant=plant, nominal=told, starts=tuple(args.start),
+                          narrow=args.narrow, hold=args.hold)
     except ExecutorError as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
@@ -706,7 +714,8 @@ def _add_valves(sub) -> None:
                                    "valves.json, valve_bandwidth.png.")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     _add_cluster_options(p)
-    _add_docs_option(p, "the tables (and the figure into docs/)", "valve-table, valve-heldout and valve-readme")
+    _add_docs_option(p, "the tables (and the figure into docs/)",
+                     "valve-table, valve-targets, valve-heldout and valve-readme")
     p.set_defaults(func=_valves)
 
 

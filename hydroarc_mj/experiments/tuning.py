@@ -22,6 +22,19 @@ is not told).
   nominal max|e| after the settling time (per case and joint) over :data:`ROBUST_RATIO`, minus 1;
   ``diverged``: the number of runs that diverged or failed.
 
+Two options for a plant the protocol's first search cannot cover alone (a real valve, whose feasible gains sit in
+a small part of the ranges, docs/valves.md):
+
+* ``hold`` (``--hold SET``): the trial also runs the training cases' nominal runs on the machine's own plant
+  (without the ``plant`` fields, the controller told nothing beyond its cases), and the constraint ``hold`` keeps
+  their objective within :data:`HOLD_RATIO` of gain set SET's there: gains for a slow valve that keep (most of)
+  what SET does with an ideal one.
+* ``narrow`` (``--narrow FRACTION``): the search ranges narrowed to the box the starts span (each entry on its
+  sampling scale: log where the range is log), widened on each side by FRACTION of the entry's whole range and
+  clipped into it; a search between known points (a feasible one and a better infeasible one) that the full box,
+  sampled from the start, does not reach in the budget. The paper gains stay the first trial, outside the box
+  where they lie there.
+
 What a tuning writes: ``DIR/history.csv`` (every trial: objective, constraints, gains),
 ``DIR/history.png`` (best feasible objective against trial), ``DIR/<name>.toml`` (the record to
 commit: command, budget, seed, objective, constraints, gains, and the ``plant`` fields it trained with where
@@ -39,7 +52,9 @@ import math
 import sys
 import time
 import tomllib
+import warnings
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -60,6 +75,17 @@ ROBUST_RATIO = 3.0                    # perturbed max|e| within this factor of t
 RUNS_PER_TRIAL = 2 * len(TRAINING_CASES)
 CONSTRAINTS = ("valve_tv", "saturation", "robustness", "diverged")
 INFEASIBLE_OBJECTIVE = 1.0            # [rad] the objective of a trial whose runs diverged or failed
+HOLD_RATIO = 1.2                      # a held set's objective on the machine's own plant may grow by this factor
+HELD = "held"                         # the runs of the hold constraint: (case, HELD)
+
+
+class Hold(NamedTuple):
+    """The hold constraint of a tuning: gain set ``gain_set``'s objective on the machine's own plant,
+    ``reference`` [rad], which a trial's may exceed by at most ``ratio``."""
+
+    gain_set: str
+    reference: float
+    ratio: float = HOLD_RATIO
 
 
 class TuningError(ValueError):
@@ -186,6 +212,29 @@ def paper_options(name: str, space: dict[str, Gain], machine: str = PAPER_MACHIN
     return options_from_params(space, default_params_of(name, space, machine))
 
 
+def narrowed_space(space: dict[str, Gain], points: list[dict], fraction: float) -> dict[str, Gain]:
+    """``space`` narrowed to the box that ``points`` (Optuna parameters, as :func:`params_of_options` gives)
+    span: per searched entry, on its sampling scale (log where the range is log), from the points' least to
+    their largest value, widened on each side by ``fraction`` of the entry's range and clipped into it.
+    ``fraction`` in (0, 1] (1: the whole range again); held entries stay held."""
+    if not points:
+        raise TuningError("--narrow needs at least one --start: the box is the one the starts span")
+    if not (isinstance(fraction, (int, float)) and 0.0 < fraction <= 1.0):
+        raise TuningError(f"--narrow must be a fraction of each range in (0, 1]; got {fraction!r}")
+    lows: dict = {opt: [] for opt in space}
+    highs: dict = {opt: [] for opt in space}
+    for opt, _, key, lo, hi in _entries(space):
+        if lo != hi:
+            to = math.log if space[opt].log else float
+            back = math.exp if space[opt].log else float
+            values = [to(p[key]) for p in points]
+            pad = fraction * (to(hi) - to(lo))
+            lo, hi = max(lo, back(min(values) - pad)), min(hi, back(max(values) + pad))
+        lows[opt].append(lo)
+        highs[opt].append(hi)
+    return {opt: g._replace(low=tuple(lows[opt]), high=tuple(highs[opt])) for opt, g in space.items()}
+
+
 def _suggest(trial, space: dict[str, Gain]) -> dict:
     for opt, _, key, lo, hi in _entries(space):
         if lo != hi:
@@ -251,14 +300,20 @@ def _bad(m: dict) -> bool:
     return bool(m.get("failed") or m.get("diverged")) or not np.all(np.isfinite(m.get(ERROR_KEY, [math.nan])))
 
 
-def score(metrics: dict) -> Evaluation:
-    """Objective and constraints from the metrics of a trial's runs (see the module docstring)."""
+def objective_of(runs: list) -> float:
+    """The objective of a trial's runs (their metrics): the geometric mean of every joint's max|e| after the
+    settling time, or :data:`INFEASIBLE_OBJECTIVE` where one diverged or failed."""
+    if any(_bad(m) for m in runs):
+        return INFEASIBLE_OBJECTIVE
+    return geometric_mean(np.concatenate([np.asarray(m[ERROR_KEY], float) for m in runs]))
+
+
+def score(metrics: dict, hold: Hold | None = None) -> Evaluation:
+    """Objective and constraints from the metrics of a trial's runs (see the module docstring); with ``hold``,
+    the constraint ``hold`` from its runs ``(case, HELD)``."""
     diverged = sum(_bad(m) for m in metrics.values())
     nominal = [metrics[(c, "nominal")] for c in TRAINING_CASES]
-    if any(_bad(m) for m in nominal):
-        objective = INFEASIBLE_OBJECTIVE
-    else:
-        objective = geometric_mean(np.concatenate([np.asarray(m[ERROR_KEY], float) for m in nominal]))
+    objective = objective_of(nominal)
     noise = metrics[(NOISE_CASE, "nominal")]
     tv = max(noise.get(TV_KEY) or [math.inf]) if not _bad(noise) else math.inf
     sat = max((max(m.get(SATURATION_KEY) or [0.0]) if not _bad(m) else 1.0) for m in nominal)
@@ -272,15 +327,43 @@ def score(metrics: dict) -> Evaluation:
     big = 1e6   # a violated constraint's value when its runs diverged (Optuna wants finite numbers)
     constraints = {"valve_tv": min(tv / TV_LIMIT - 1.0, big), "saturation": sat - SATURATION_LIMIT,
                    "robustness": min(max(ratios) / ROBUST_RATIO - 1.0, big), "diverged": float(diverged)}
+    if hold is not None:
+        held = objective_of([metrics[(c, HELD)] for c in TRAINING_CASES])
+        constraints["hold"] = min(held / (hold.ratio * hold.reference) - 1.0, big)
     return Evaluation(objective, constraints, metrics)
 
 
+def held_scenarios(name: str, options: dict, machine: str = PAPER_MACHINE) -> list[tuple[tuple[str, str], object]]:
+    """((case, HELD), Scenario) of the hold constraint's runs: the training cases' nominal runs on the
+    machine's own plant, the controller told nothing beyond its cases."""
+    return [((case, HELD), s) for (case, kind), s in training_scenarios(name, options, machine) if kind == "nominal"]
+
+
+def held_objective(name: str, options: dict, executor=None, machine: str = PAPER_MACHINE) -> float:
+    """The objective of controller ``name`` with ``options`` on the hold constraint's runs."""
+    runs = held_scenarios(name, options, machine)
+    return objective_of(map_runs([s for _, s in runs], executor))
+
+
+def hold_of(name: str, gain_set: str, executor=None, machine: str = PAPER_MACHINE) -> Hold:
+    """The hold constraint of gain set ``gain_set`` (its objective on the machine's own plant, run here); a
+    TuningError names a set the controller lacks."""
+    try:
+        options = registry.resolve_gain_set(name, gain_set, machine)[1]
+    except ValueError as exc:
+        raise TuningError(f"--hold {gain_set!r}: {exc}") from None
+    return Hold(gain_set, held_objective(name, options, executor, machine))
+
+
 def evaluate(name: str, options: dict, executor=None, machine: str = PAPER_MACHINE,
-             plant: dict | None = None, nominal: dict | None = None) -> Evaluation:
-    """Controller ``name`` with ``options`` on the training scenarios (on ``executor``, or here)."""
+             plant: dict | None = None, nominal: dict | None = None, hold: Hold | None = None) -> Evaluation:
+    """Controller ``name`` with ``options`` on the training scenarios (on ``executor``, or here), and, with
+    ``hold``, on the hold constraint's runs."""
     runs = training_scenarios(name, options, machine, plant, nominal)
+    if hold is not None:
+        runs += held_scenarios(name, options, machine)
     results = map_runs([s for _, s in runs], executor)
-    return score({key: m for (key, _), m in zip(runs, results)})
+    return score({key: m for (key, _), m in zip(runs, results)}, hold)
 
 
 # ------------------------------------------------------------------------------------------- tuning
@@ -295,21 +378,30 @@ class TuningReport:
 
 
 def checked_space(name: str, machine: str = PAPER_MACHINE, plant: dict | None = None,
-                  nominal: dict | None = None, starts: tuple[str, ...] = ()) -> dict[str, Gain]:
-    """The controller's search space on ``machine``, after checking that the machine has the training cases and
-    that the training scenarios take ``plant``, ``nominal`` and every start (a TuningError or a ScenarioError
-    naming what is wrong)."""
+                  nominal: dict | None = None, starts: tuple[str, ...] = (), narrow: float | None = None,
+                  hold: str | None = None) -> dict[str, Gain]:
+    """The controller's search space on ``machine`` (narrowed to the starts' box by ``narrow``), after checking
+    that the machine has the training cases, that the training scenarios take ``plant``, ``nominal`` and every
+    start, and that the controller has the gain set ``hold`` (a TuningError or a ScenarioError naming what is
+    wrong)."""
     training_cases(machine)
     space = search_space(name, machine, nominal)
     paper = default_params_of(name, space, machine)
-    for params in [paper, *start_params(name, space, starts, paper, machine)]:
+    started = start_params(name, space, starts, paper, machine)
+    for params in [paper, *started]:
         training_scenarios(name, options_from_params(space, params), machine, plant, nominal)
-    return space
+    if hold is not None:
+        try:
+            registry.resolve_gain_set(name, hold, machine)
+        except ValueError as exc:
+            raise TuningError(f"--hold {hold!r}: {exc}") from None
+    return space if narrow is None else narrowed_space(space, started, narrow)
 
 
 def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str | None = None,
          progress: bool = True, machine: str = PAPER_MACHINE, plant: dict | None = None,
-         nominal: dict | None = None, starts: tuple[str, ...] = ()) -> TuningReport:
+         nominal: dict | None = None, starts: tuple[str, ...] = (), narrow: float | None = None,
+         hold: str | None = None) -> TuningReport:
     """Tune controller ``name`` with ``trials`` trials (see the module docstring) on a shipped ``machine``'s
     training cases, their true plant with the ArmParams fields ``plant`` in place; ``executor`` where each
     trial's runs go (an :class:`~hydroarc_mj.experiments.executor.Executor`; None: in this process). A bad
@@ -317,29 +409,35 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
     ``controller.nominal`` in every training run (what it is told, e.g. the valve for a valve-aware design).
     ``starts``: sources of :func:`start_options` evaluated right after the paper gains (trials 2, 3, ..., each
     clipped into the ranges, an option a source lacks at the paper gains'): a tuning that starts from a feasible
-    point, such as the "tuned" set told of a valve, cannot end worse than it."""
+    point, such as the "tuned" set told of a valve, cannot end worse than it. ``narrow``: the ranges narrowed to
+    the starts' box (:func:`narrowed_space`); ``hold``: a gain set whose objective on the machine's own plant the
+    trials keep within :data:`HOLD_RATIO` (the constraint ``hold``, module docstring)."""
     import optuna
 
     plant = dict(plant or {})
     nominal = dict(nominal or {})
-    space = checked_space(name, machine, plant, nominal, tuple(starts))
+    space = checked_space(name, machine, plant, nominal, tuple(starts), narrow, hold)
     if not (isinstance(trials, int) and trials >= 1):
         raise TuningError(f"trials must be an integer >= 1; got {trials!r}")
+    held = None if hold is None else hold_of(name, hold, executor, machine)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)   # constraints: Trial.set_constraint
     study = optuna.create_study(direction="minimize", sampler=sampler, study_name=f"hydroarc-{name}")
-    paper = default_params_of(name, space, machine)
-    for params in [paper, *start_params(name, space, starts, paper, machine)]:
+    full = search_space(name, machine, nominal)
+    paper = default_params_of(name, full, machine)
+    for params in [paper, *start_params(name, full, starts, paper, machine)]:
         study.enqueue_trial(params)
     history = []
     t0 = time.perf_counter()
     for k in range(trials):
         trial = study.ask()
-        options = _suggest(trial, space)
-        ev = evaluate(name, options, executor, machine, plant, nominal)
-        for key in CONSTRAINTS:
+        with warnings.catch_warnings():   # the paper gains outside a narrowed box: evaluated where they are
+            warnings.filterwarnings("ignore", message="Fixed parameter .* is out of range", category=UserWarning)
+            options = _suggest(trial, space)
+        ev = evaluate(name, options, executor, machine, plant, nominal, held)
+        for key in ev.constraints:
             trial.set_constraint(key, ev.constraints[key])
         study.tell(trial, ev.objective)
         history.append(dict(number=k, objective=ev.objective, feasible=ev.feasible, constraints=ev.constraints,
@@ -369,19 +467,32 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
             best["nominal"] = nominal  # what the controller was told beyond its cases
         if starts:
             best["starts"] = list(starts)   # the trials after the paper gains' (best_trial may be one of them)
+            best["start_gains"] = start_gains(starts, history)
+        if narrow is not None:
+            best["narrow"] = narrow         # the ranges were the starts' box, widened by this fraction
+        if held is not None:
+            best["hold"] = held._asdict()   # the set whose objective on the machine's own plant was held
         files.append(write_record(name, best, out / f"{name}.toml"))
     return TuningReport(name, out, best, history, wall, files)
+
+
+def start_gains(starts, history: list) -> dict:
+    """{source: the gains its trial ran} for each start of a tuning (trials 1, 2, ...: clipped into the ranges, an
+    option the source lacks at the paper gains'), from its history: what a gain set named as a start was when the
+    tuning ran, kept in the record after the set itself has changed."""
+    return {source: history[k]["options"] for k, source in enumerate(starts, 1) if k < len(history)}
 
 
 def write_history(history: list, path: Path) -> Path:
     import csv
 
+    names = list(history[0]["constraints"]) if history else list(CONSTRAINTS)   # CONSTRAINTS, and hold if held
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["trial", "objective_rad", "feasible", *CONSTRAINTS, "gains"])
+        w.writerow(["trial", "objective_rad", "feasible", *names, "gains"])
         for h in history:
             w.writerow([h["number"], repr(h["objective"]), h["feasible"],
-                        *(repr(h["constraints"][c]) for c in CONSTRAINTS), json.dumps(h["options"])])
+                        *(repr(h["constraints"][c]) for c in names), json.dumps(h["options"])])
     return path
 
 
@@ -412,9 +523,11 @@ def read_history(path) -> list:
     import csv
 
     with Path(path).open(newline="") as fh:
+        rows = csv.DictReader(fh)
+        names = [c for c in rows.fieldnames or () if c not in ("trial", "objective_rad", "feasible", "gains")]
         return [dict(number=int(r["trial"]), objective=float(r["objective_rad"]), feasible=r["feasible"] == "True",
-                     constraints={c: float(r[c]) for c in CONSTRAINTS}, options=json.loads(r["gains"]))
-                for r in csv.DictReader(fh)]
+                     constraints={c: float(r[c]) for c in names}, options=json.loads(r["gains"]))
+                for r in rows]
 
 
 def histories_figure(histories: dict, path) -> Path:
@@ -463,5 +576,5 @@ def merge_record(name: str, record: dict, gain_file: Path) -> Path:
     return gain_file
 
 
-__all__ = ["CONSTRAINTS", "Evaluation", "TRAINING_CASES", "TuningError", "evaluate", "score", "search_space",
-           "tune"]
+__all__ = ["CONSTRAINTS", "HOLD_RATIO", "Evaluation", "Hold", "TRAINING_CASES", "TuningError", "evaluate",
+           "narrowed_space", "score", "search_space", "tune"]

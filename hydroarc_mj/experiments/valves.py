@@ -5,9 +5,11 @@ The plant's spool is a second-order system of :data:`DAMPING` (``valve_bandwidth
 with the "tuned" gains (tuned with the ideal valve) and with the "tuned_valve" gains (the same protocol with an 80
 Hz, 0.7-damped spool in the training plant, ``controllers/tuned_valve_gains.toml``), and, for a law with a valve
 step (:attr:`~hydroarc_mj.control.controller.Controller.valve_aware`, :mod:`controllers.valve_step`), its
-valve-aware design told of the plant's spool with each set. Three outputs:
+valve-aware design told of the plant's spool with each set. Four outputs:
 
 * the table: case 1, every controller and variant, the valve ideal and at :data:`TABLE_BANDWIDTHS`;
+* what a real valve costs: the table's geometric means at :data:`TARGET_BANDWIDTH` and with the ideal valve, and
+  their ratios (:func:`targets_table`);
 * the held-out valves: plants no tuning saw (:data:`HELDOUT`: other bandwidths, a belief 20 % off the true
   bandwidth, deadband and delay together, the excavator with its own valves), each with what the valve-aware
   design is told;
@@ -78,6 +80,8 @@ HELDOUT = (
      valve_fields(10.0, 1.0)),
 )
 DOCS_TABLE, DOCS_HELDOUT, DOCS_README = "valve-table", "valve-heldout", "valve-readme"
+DOCS_TARGETS = "valve-targets"
+TARGET_BANDWIDTH = 80.0                                            # [Hz] the valve the tuned_valve sets trained with
 
 
 def scenario(controller: str, gain_set: str, fields: dict, case: str = CASE, machine: str = "arm",
@@ -217,6 +221,36 @@ def geometric(r: dict | None) -> float:
     return float(np.exp(np.mean(np.log(np.maximum(r["error"], 1e-12)))))
 
 
+def targets_table(res: dict, controllers) -> str:
+    """Case 1, the geometric mean over the joints of max|e| after 0.5 s [mrad] with the ideal valve and at
+    :data:`TARGET_BANDWIDTH` in every variant, and the ratios that say what a real valve costs: the realistic
+    variant (:func:`realistic`) at that valve against its own gains with the ideal valve and against the tuned
+    set's, today's design (ideal-valve, tuned) against it, its gains' price with the ideal valve, and per design
+    the tuned_valve set against the tuned one at that valve (below 1: better)."""
+    bw = TARGET_BANDWIDTH
+
+    def g(b, c, v):
+        return geometric(res.get(("sweep", b, c, v)))
+
+    def fmt(x):
+        return "n/a" if not math.isfinite(x) else f"{x:.3g}"
+
+    ideal_tuned, ideal_valve, aware_tuned, aware_valve = (VARIANTS[0], VARIANTS[1], VARIANTS[2], VARIANTS[3])
+    head = ["controller", "realistic variant", "ideal: tuned", "ideal: realistic's gains",
+            *(f"{bw:g} Hz: {v.label}" for v in VARIANTS), f"{bw:g} Hz realistic / its gains' ideal",
+            f"{bw:g} Hz realistic / tuned ideal", f"today / {bw:g} Hz realistic", "realistic's gains / tuned, ideal",
+            f"tuned_valve / tuned at {bw:g} Hz: ideal-valve design", "valve-aware design"]
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for c in controllers:
+        r = realistic(c)
+        a_t, a_r, real, today = g(0.0, c, ideal_tuned), g(0.0, c, r), g(bw, c, r), g(bw, c, ideal_tuned)
+        row = [c, r.label, fmt(1e3 * a_t), fmt(1e3 * a_r), *(fmt(1e3 * g(bw, c, v)) for v in VARIANTS),
+               fmt(real / a_r), fmt(real / a_t), fmt(today / real), fmt(a_r / a_t),
+               fmt(g(bw, c, ideal_valve) / today), fmt(g(bw, c, aware_valve) / g(bw, c, aware_tuned))]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def figure(res: dict, controllers, path) -> Path:
     """max|e| after 0.5 s (geometric mean over joints) against the valve bandwidth, a panel per controller and a
     line per variant (:func:`hydroarc_mj.reports.figures.valve_bandwidth`)."""
@@ -232,21 +266,23 @@ def figure(res: dict, controllers, path) -> Path:
 
 def run_valves(out, executor=None, docs=None) -> dict:
     """``hydroarc valves``: measure, write DIR/valves.md, valves.json and valve_bandwidth.png, and with ``docs``
-    (a folder) the tables into its valve-table, valve-heldout and valve-readme blocks and the figure into its docs/."""
+    (a folder) the tables into its valve-table, valve-targets, valve-heldout and valve-readme blocks and the figure into
+    its docs/."""
     import json
     import shutil
 
     from hydroarc_mj.reports.docs_tables import check_block, write_block
 
     if docs is not None:
-        for block in (DOCS_TABLE, DOCS_HELDOUT, DOCS_README):
+        for block in (DOCS_TABLE, DOCS_HELDOUT, DOCS_README, DOCS_TARGETS):
             check_block(Path(docs), block)
     controllers = list(registry.builtin_names())
     res = measure(executor, controllers)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    t1, t2 = table(res, controllers), heldout_table(res, controllers)
-    (out / "valves.md").write_text("# Controllers with real valves\n\n## Case 1\n\n" + t1 + "\n## Held out\n\n" + t2)
+    t1, t2, t3 = table(res, controllers), heldout_table(res, controllers), targets_table(res, controllers)
+    (out / "valves.md").write_text("# Controllers with real valves\n\n## Case 1\n\n" + t1 + "\n## What a real valve "
+                                   "costs\n\n" + t3 + "\n## Held out\n\n" + t2)
     (out / "valves.json").write_text(json.dumps([{"kind": k[0], "label": k[1], "controller": k[2],
                                                   "valve_aware": k[3].aware, "gain_set": k[3].gain_set, **v}
                                                  for k, v in res.items()], indent=1))
@@ -254,6 +290,7 @@ def run_valves(out, executor=None, docs=None) -> dict:
     if docs is not None:
         write_block(Path(docs), DOCS_TABLE, t1)
         write_block(Path(docs), DOCS_HELDOUT, t2)
+        write_block(Path(docs), DOCS_TARGETS, t3)
         write_block(Path(docs), DOCS_README, readme_table(res, controllers))
         shutil.copy(fig, Path(docs) / "docs" / "valve_bandwidth.png")
     return res

@@ -81,8 +81,11 @@ def assert_reproduces(name: str, record: dict, machine: str = "arm") -> None:
     """A committed tuning record, evaluated again on its machine's training cases (with the plant fields it
     trained with): its objective and constraints (to 1e-9), feasible, under the paper arm's trial budget, no
     worse than feasible paper gains."""
+    hold = tuning.Hold(**record["hold"]) if "hold" in record else None
     ev = tuning.evaluate(name, dict(record["gains"]), machine=machine, plant=record.get("plant"),
-                         nominal=record.get("nominal"))
+                         nominal=record.get("nominal"), hold=hold)
+    if hold is not None:   # the held set's own objective on the machine's plant, as recorded
+        assert tuning.hold_of(name, hold.gain_set, machine=machine) == hold
     assert ev.objective == pytest.approx(record["objective"], rel=1e-9, abs=0)
     for key, value in record["constraints"].items():
         assert ev.constraints[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
@@ -221,7 +224,8 @@ def test_tuning_is_seeded_and_starts_from_the_paper_gains(tmp_path):
 
 def test_a_tuning_starts_from_gain_sets_and_scenario_files(tmp_path, monkeypatch):
     """--start: the trials right after the paper gains are the named gain set's and a scenario file's gains,
-    clipped into the ranges, an option the source lacks at the paper gains'; the record names the starts (the
+    clipped into the ranges, an option the source lacks at the paper gains'; the record names the starts and keeps
+    the gains they ran (the
     runs replaced by a stand-in objective, k1 [rad]: what is checked is which gains the trials get)."""
     space = tuning.search_space("backstepping")
     tuned = registry.resolve_gain_set("backstepping", "tuned")[1]
@@ -239,6 +243,9 @@ def test_a_tuning_starts_from_gain_sets_and_scenario_files(tmp_path, monkeypatch
     assert report.history[1]["options"] == {k: tuned[k] for k in space}
     assert report.history[2]["options"]["k1"] == space["k1"].high
     assert report.best["starts"] == ["tuned", str(scenario)]
+    # the gains each start ran, kept with its name: a gain set named as a start may change after the tuning
+    assert report.best["start_gains"] == {"tuned": report.history[1]["options"],
+                                          str(scenario): report.history[2]["options"]}
     assert report.best["objective"] == min(h["options"]["k1"] for h in report.history)
 
 
@@ -251,4 +258,83 @@ def test_a_bad_tuning_start_is_named(tmp_path, capsys, source, message):
     assert cli.main(tune) == 2
     err = capsys.readouterr().err
     assert f"--start {source!r}" in err and message in err
+    assert not (tmp_path / "t").exists()
+
+
+def test_narrowed_space_by_hand():
+    """--narrow: the box the starts span, widened by a fraction of each range on its own scale, clipped into it."""
+    space = {"k1": Gain(10.0, 1e4), "K2": Gain(0.0, 10.0, log=False, size=2), "G": Gain(5.0, 5.0)}
+    points = [{"k1": 100.0, "K2[0]": 2.0, "K2[1]": 9.0}, {"k1": 1000.0, "K2[0]": 3.0, "K2[1]": 9.5}]
+    box = tuning.narrowed_space(space, points, 0.1)
+    # k1: log10 from 2 to 3, widened by 0.1 x 3 decades on each side; K2: linear, 0.1 x 10 each side, clipped at 10
+    assert box["k1"].low[0] == pytest.approx(10 ** 1.7) and box["k1"].high[0] == pytest.approx(10 ** 3.3)
+    assert box["K2"].low == pytest.approx((1.0, 8.0)) and box["K2"].high == pytest.approx((4.0, 10.0))
+    assert box["G"] == space["G"]._replace(low=(5.0,), high=(5.0,)) and box["k1"].log and not box["K2"].log
+    whole = tuning.narrowed_space(space, points, 1.0)
+    assert whole["k1"].low[0] == pytest.approx(10.0) and whole["K2"].high == pytest.approx((10.0, 10.0))
+    with pytest.raises(tuning.TuningError, match="--narrow needs at least one --start"):
+        tuning.narrowed_space(space, [], 0.1)
+    for bad in (0.0, 1.5, -0.1):
+        with pytest.raises(tuning.TuningError, match=r"--narrow must be a fraction of each range in \(0, 1\]"):
+            tuning.narrowed_space(space, points, bad)
+
+
+def test_the_hold_constraint_by_hand():
+    """--hold: the nominal runs on the machine's own plant within HOLD_RATIO of the held set's objective there."""
+    metrics = {(c, k): _metrics((1e-4, 1e-4, 1e-4)) for c in tuning.TRAINING_CASES for k in ("nominal", "perturbed")}
+    held = {"no_load": (1e-4, 2e-4, 4e-4), "load": (1e-3, 1e-3, 1e-3), "noise": (2e-4, 2e-4, 2e-4)}
+    metrics.update({(c, tuning.HELD): _metrics(err) for c, err in held.items()})
+    by_hand = (1e-4 * 2e-4 * 4e-4 * 1e-9 * 8e-12) ** (1.0 / 9.0)
+    hold = tuning.Hold("tuned", reference=2e-4)
+    ev = tuning.score(metrics, hold)
+    assert ev.objective == pytest.approx(1e-4, rel=1e-12), "the objective stays the training plant's"
+    assert ev.constraints["hold"] == pytest.approx(by_hand / (1.2 * 2e-4) - 1.0, rel=1e-12)
+    assert not ev.feasible                     # 3.42e-4 > 1.2 x 2e-4
+    assert tuning.score(metrics, hold._replace(reference=3e-4)).feasible
+    assert "hold" not in tuning.score(metrics).constraints
+    metrics["load", tuning.HELD] = _metrics([math.nan] * 3, diverged="NaN at t = 0.3 s")
+    bad = tuning.score(metrics, hold._replace(reference=3e-4))
+    assert bad.constraints["hold"] == pytest.approx(tuning.INFEASIBLE_OBJECTIVE / (1.2 * 3e-4) - 1.0)
+    assert bad.constraints["diverged"] == 1.0
+
+
+def test_a_narrowed_held_tuning_searches_the_box_and_records_both(tmp_path, monkeypatch):
+    """--narrow and --hold: after the paper gains and the starts, every trial inside the starts' box; the record
+    names the fraction and the held set's objective; the history keeps the hold column (the runs replaced by
+    stand-ins, k1 [rad] as the objective)."""
+    calls = []
+
+    def stand_in(name, options, executor, machine, plant, nominal, hold):
+        calls.append(hold)
+        constraints = dict.fromkeys(tuning.CONSTRAINTS, -1.0) | {"hold": options["k1"] / 100.0 - 1.0}
+        return tuning.Evaluation(float(options["k1"]), constraints, {})
+
+    monkeypatch.setattr(tuning, "evaluate", stand_in)
+    monkeypatch.setattr(tuning, "held_objective", lambda name, options, *args: 1.5e-4)
+    starts = ("tuned", "tuned_valve")
+    report = tuning.tune("backstepping", 12, tmp_path / "t", seed=3, progress=False, starts=starts, narrow=0.05,
+                         hold="tuned", plant={"valve_bandwidth_hz": 80}, nominal={"valve_bandwidth_hz": 80})
+    assert calls and all(h == tuning.Hold("tuned", 1.5e-4) for h in calls)
+    full = tuning.search_space("backstepping", nominal={"valve_bandwidth_hz": 80})
+    paper = tuning.default_params_of("backstepping", full)
+    box = tuning.narrowed_space(full, tuning.start_params("backstepping", full, starts, paper), 0.05)
+    assert report.history[0]["options"] == tuning.paper_options("backstepping", full)
+    for h in report.history[1:]:
+        for opt, g in box.items():
+            v = np.broadcast_to(np.asarray(h["options"][opt], float), (g.size,))
+            assert np.all(v >= np.asarray(g.low) * (1 - 1e-12)) and np.all(v <= np.asarray(g.high) * (1 + 1e-12)), opt
+    assert report.best["narrow"] == 0.05 and report.best["hold"] == {"gain_set": "tuned", "reference": 1.5e-4,
+                                                                      "ratio": tuning.HOLD_RATIO}
+    assert report.best["constraints"]["hold"] <= 0.0
+    back = tuning.read_history(tmp_path / "t" / "history.csv")
+    assert [h["constraints"] for h in back] == [h["constraints"] for h in report.history]
+
+
+@pytest.mark.parametrize("extra, message", [(["--hold", "tuned_vlave"], "--hold 'tuned_vlave'"),
+                                            (["--narrow", "0.1"], "--narrow needs at least one --start"),
+                                            (["--start", "tuned", "--narrow", "0"], "--narrow must be a fraction")])
+def test_a_bad_hold_or_narrow_is_named(tmp_path, capsys, extra, message):
+    tune = ["tune", "--controller", "backstepping", "--trials", "1", "--out", str(tmp_path / "t"), *extra]
+    assert cli.main(tune) == 2
+    assert message in capsys.readouterr().err
     assert not (tmp_path / "t").exists()

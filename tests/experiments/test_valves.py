@@ -96,16 +96,16 @@ def test_the_real_valve_example_holds_with_noise():
 
 def test_told_of_deadband_and_delay_the_backstepping_recovers_its_80_hz_error():
     """Case 1, the backstepping's tuned_valve gains, valve-aware, 80 Hz with a 0.05 V deadband and a 2 ms delay:
-    told of the spool only, measured (0.711, 0.723, 0.583) mrad; told of the deadband and delay too (0.5202, 0.5838,
-    0.3088), the same as with neither in the plant (0.5202, 0.5838, 0.3088) to 1e-4; bounds: within 2 % of that, and
-    the spool-only belief 15 % worse on every joint (measured 24-89 %)."""
+    told of the spool only, measured (0.598, 3.67, 12.5) mrad; told of the deadband and delay too (0.1146, 0.2379,
+    0.2357), the same as with neither in the plant (0.1146, 0.2379, 0.2357) to 1e-4; bounds: within 2 % of that, and
+    the spool-only belief 2x worse on every joint (measured 5.2-53x)."""
     spool = valves.valve_fields(80.0)
     both = {**spool, "valve_deadband": 0.05, "valve_delay": 2e-3}
     plain = valves.run_one(valves.scenario("backstepping", "tuned_valve", spool, told=spool))
     partly = valves.run_one(valves.scenario("backstepping", "tuned_valve", both, told=spool))
     fully = valves.run_one(valves.scenario("backstepping", "tuned_valve", both, told=both))
     e0, e1, e2 = (np.array(r["error"]) for r in (plain, partly, fully))
-    assert np.all(e2 < 1.02 * e0) and np.all(e1 > 1.15 * e2), (e0, e1, e2)
+    assert np.all(e2 < 1.02 * e0) and np.all(e1 > 2 * e2), (e0, e1, e2)
 
 
 def test_the_readme_table_has_a_row_per_case_and_controller():
@@ -122,3 +122,22 @@ def test_the_readme_table_has_a_row_per_case_and_controller():
     assert lines[4] == "| 3 sensor noise | pid | 3, 2, 3 | 3, 2, 3 | n/a | ideal-valve, tuned_valve |"
     assert valves.readme_key("no_load", 80.0, "pid", v0) == ("sweep", 80.0, "pid", v0)
     assert set(valves.jobs(["pid"])) >= {valves.readme_key(c, 80.0, "pid", real) for c in valves.README_CASES}
+
+
+def test_the_targets_table_computes_its_ratios_by_hand():
+    """Geometric means of equal joints are the joint's error: ideal tuned 0.1, ideal tuned_valve 0.2, at 80 Hz 4.0
+    (ideal-valve, tuned), 1.0 (ideal-valve, tuned_valve), 0.05 (valve-aware, tuned), 0.4 (valve-aware, tuned_valve)
+    mrad; the realistic variant is valve-aware, tuned_valve: 0.4 / 0.2 = 2, 0.4 / 0.1 = 4, 4.0 / 0.4 = 10, 0.2 /
+    0.1 = 2, 1.0 / 4.0 = 0.25, 0.4 / 0.05 = 8. A controller without a variant's runs reads n/a there."""
+    errors = {(0.0, 0): 0.1, (0.0, 1): 0.2, (0.0, 3): 0.2, (80.0, 0): 4.0, (80.0, 1): 1.0, (80.0, 2): 0.05,
+              (80.0, 3): 0.4}
+    res = {("sweep", bw, "observer", valves.VARIANTS[k]): {"error": [1e-3 * e] * 3, "failure": None}
+           for (bw, k), e in errors.items()}
+    res |= {("sweep", bw, "pid", valves.VARIANTS[k]): {"error": [1e-3 * e] * 3, "failure": None}
+            for (bw, k), e in errors.items() if k < 2}
+    lines = valves.targets_table(res, ["observer", "pid"]).splitlines()
+    assert len(lines) == 4 and lines[0].count("|") == lines[2].count("|") == 15
+    assert lines[2] == ("| observer | valve-aware, tuned_valve | 0.1 | 0.2 | 4 | 1 | 0.05 | 0.4 | 2 | 4 | 10 | 2 "
+                        "| 0.25 | 8 |")
+    assert lines[3] == ("| pid | ideal-valve, tuned_valve | 0.1 | 0.2 | 4 | 1 | n/a | n/a | 5 | 10 | 4 | 2 | 0.25 "
+                        "| n/a |")
