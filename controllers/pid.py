@@ -32,6 +32,14 @@ feed back velocity through C_v x' qd. A high-passed (dynamic) pressure feedback 
 In the load case the swing's bore chamber reaches vapour pressure while braking the doubled inertia
 (meter-in cavitation): the fixed-gain PID under-brakes there and overshoots by ~3e-2 rad.
 
+Told of a spool (``nominal.params.valve_bandwidth_hz`` > 0: :mod:`controllers.valve_step`) the PID ends in the
+same valve step as the model-based laws: u = valve_command(Q_cmd) becomes the spool's target and the command comes
+from the spool model's inverse; the anti-windup still watches the target u. It has no robust term for the bandwidth
+error (``valve_bandwidth_error`` = 0): that term acts on step 2's error z3 = P_L - P_Ld, which a law tracks and the PID
+does not (its F_set is a feed-forward set point that P_L leaves by the payload, friction and the motion: with it as z3
+the term pushed the swing's error from 2.1 to 8.9 mrad on case 1 at 80 Hz, measured). With an ideal valve in the
+nominal model the PID is what it was, bit for bit.
+
 On a machine of n joints each gain has n entries; the per-joint defaults there are n copies of the median
 of the paper arm's three (:class:`~controllers.common.JointOptions`). A rotary motor's chamber volumes are
 fixed (V1 = Vh1 + swept A1 x with swept = 0).
@@ -50,11 +58,22 @@ from hydroarc_mj.control.controller import Controller, Gain, Kernel, Measurement
 from .common import JointOptions, joint_space, valve_command
 from .gain_sets import CommittedGains
 from .independent import cylinder_kinematics, fit_cylinders
+from .valve_step import (
+    VALVE_STEP_DEFAULTS,
+    ValveStep,
+    ValveStepState,
+    valve_space,
+    valve_step,
+    valve_step_constants,
+    valve_step_state,
+)
 
 DEFAULT_KP = (15.0, 20.0, 20.0)      # position loop [1/s]
 DEFAULT_KI = (22.5, 40.0, 40.0)      # integral [1/s^2] (= 0.1 kp^2)
 DEFAULT_KD = (0.0, 0.0, 0.0)         # extra velocity-error feedback [-]
 DEFAULT_KPRESS = (35.0, 50.0, 50.0)  # load-pressure feedback [1/s]
+#: the valve step's options the PID does not take: its robust term, which needs step 2's error (module docstring)
+NO_ROBUST_TERM = ("valve_bandwidth_error", "valve_eps")
 
 
 @njit(cache=True)
@@ -78,10 +97,12 @@ class PIDGains(NamedTuple):
     kpress: np.ndarray   # [1/s]
     accel: float         # 1: inertia feed-forward in the force set point; 0: gravity only
     dt: float            # controller period [s]
+    valve: ValveStep     # the spool step (order 0 where the nominal valve is ideal)
 
 
 class PIDState(NamedTuple):
     integ: np.ndarray    # integral of e [rad s], advanced in place
+    valve: ValveStepState  # the spool model of the valve step
 
 
 @njit(cache=True)
@@ -119,19 +140,21 @@ def pid_step(chain, fit, hyd, g, state, q, qd, P1, P2, ref):
         push = e[i] * xp[i]
         if not ((u_raw[i] >= u_max and push > 0.0) or (u_raw[i] <= -u_max and push < 0.0)):
             integ[i] = integ[i] + g.dt * e[i]
-    return u
+    return valve_step(g.valve, state.valve, u, np.zeros(n))   # no robust term: valve.delta = 0
 
 
 class PID(CommittedGains, JointOptions, Controller):
     """Per-joint PID with velocity and gravity feed-forward and pressure feedback (module docstring).
 
     Options (each one number or one per joint, swing/boom/stick on the paper arm): kp [1/s], ki [1/s^2],
-    kd [-], kpress [1/s]; accel_ff (False: gravity feed-forward only). On n != 3 joints each default is n
-    copies of the median of the paper arm's three.
+    kd [-], kpress [1/s]; accel_ff (False: gravity feed-forward only); valve_k4, valve_k5, valve_filter: the valve
+    step's options (:mod:`controllers.valve_step`; no robust term), used where the nominal model has a valve. On
+    n != 3 joints each default is n copies of the median of the paper arm's three.
     """
 
     name = "pid"
     label = "PID + feed-forward"
+    valve_aware = True   # the spool step of controllers.valve_step
     theta_names = ()
     # what hydroarc tune searches: every gain, per joint (kd from 0, on a linear scale)
     search_space = dict(kp=Gain(2.0, 200.0, size=3), ki=Gain(0.1, 5000.0, size=3), kd=Gain(0.0, 2.0, log=False, size=3),
@@ -140,22 +163,29 @@ class PID(CommittedGains, JointOptions, Controller):
 
     @classmethod
     def search_space_for(cls, nominal: NominalModel) -> dict[str, Gain]:
-        """:attr:`search_space` with every gain of n entries."""
-        return dict(cls.search_space) if nominal.n_joints == 3 else joint_space(cls.search_space, nominal.n_joints)
+        """:attr:`search_space` with every gain of n entries, and the valve step's options it takes where the nominal
+        model has a valve."""
+        n = nominal.n_joints
+        space = valve_space(dict(cls.search_space) if n == 3 else joint_space(cls.search_space, n), nominal)
+        return {opt: g for opt, g in space.items() if opt not in NO_ROBUST_TERM}
 
     def __init__(self, nominal: NominalModel, dt: float, kp=DEFAULT_KP, ki=DEFAULT_KI,
-                 kd=DEFAULT_KD, kpress=DEFAULT_KPRESS, accel_ff: bool = True):
+                 kd=DEFAULT_KD, kpress=DEFAULT_KPRESS, accel_ff: bool = True,
+                 valve_k4=VALVE_STEP_DEFAULTS["valve_k4"], valve_k5=VALVE_STEP_DEFAULTS["valve_k5"],
+                 valve_filter=VALVE_STEP_DEFAULTS["valve_filter"]):
         super().__init__(nominal, dt)
         # the feed-forward is the analytic model's gravity and mass-matrix diagonal
         self.init_joints(nominal)
+        self.valve = valve_step_constants(nominal, self.dt, valve_k4, valve_k5, valve_filter, valve_bandwidth_error=0.0)
         self.gains = PIDGains(self.joint_numbers("kp", kp), self.joint_numbers("ki", ki, positive=False),
                               self.joint_numbers("kd", kd, positive=False),
-                              self.joint_numbers("kpress", kpress, positive=False), 1.0 if accel_ff else 0.0, self.dt)
+                              self.joint_numbers("kpress", kpress, positive=False), 1.0 if accel_ff else 0.0, self.dt,
+                              self.valve)
         self.hyd = nominal.hydraulics
         self.fit = fit_cylinders(nominal.dynamics, nominal.joint_range, nominal.hydraulics.swept, self.joints)
 
     def reset(self, t: float, meas: Measurement) -> None:
-        self.state = PIDState(np.zeros(self.n))
+        self.state = PIDState(np.zeros(self.n), valve_step_state(self.gains.valve))
 
     def kernel(self) -> Kernel:
         return Kernel(pid_step, no_theta, (self.nominal.dynamics.chain, self.fit, self.hyd, self.gains), self.state)

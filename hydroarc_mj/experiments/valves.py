@@ -189,7 +189,8 @@ def heldout_table(res: dict, controllers) -> str:
 
 def realistic(controller: str) -> Variant:
     """The variant a user with a real valve runs: the valve-aware design where the law has a valve step, else the
-    ideal-valve one; with the tuned_valve gains where it has them, else the tuned ones."""
+    ideal-valve one; with the tuned_valve gains where it has them, else the tuned ones (a built-in law's tuned_valve
+    set is tuned told of the valve where it has a valve step: tests/experiments/test_tuning.py)."""
     for v in (VARIANTS[3], VARIANTS[2], VARIANTS[1], VARIANTS[0]):
         if has_variant(controller, v):
             return v

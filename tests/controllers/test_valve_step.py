@@ -24,7 +24,7 @@ from hydroarc_mj.control import registry
 from hydroarc_mj.control.controller import nominal_model
 
 DT = 1e-3
-VALVE_AWARE = ("backstepping", "independent", "observer", "overparam")
+VALVE_AWARE = ("backstepping", "independent", "observer", "overparam", "pid")
 
 
 SUB = 8   # the plant's spool on the plant's own step, DT / 8
@@ -54,7 +54,7 @@ def test_an_ideal_nominal_valve_leaves_the_command_untouched():
     for name in VALVE_AWARE:
         ctrl = registry.make_controller(name, nominal_model(), DT)
         assert ctrl.valve.order == 0 and ctrl.valve_aware
-    assert not registry.make_controller("pid", nominal_model(), DT).valve_aware
+    assert set(VALVE_AWARE) == set(registry.builtin_names())
 
 
 def test_the_step_takes_the_spool_it_is_told_of():

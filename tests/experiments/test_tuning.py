@@ -109,13 +109,16 @@ def test_the_valve_tuned_gains_reproduce_their_recorded_objective(name):
     if "nominal" in record:     # tuned told of the spool: a valve-aware law, its valve step searched with the gains
         assert registry.factory(name).valve_aware
         assert record["nominal"] == valve and "--nominal valve_bandwidth_hz=80 valve_damping=0.7" in record["command"]
-        assert {"valve_filter", "valve_k4", "valve_k5", "valve_bandwidth_error"} <= set(record["gains"])
+        assert {"valve_filter", "valve_k4", "valve_k5"} <= set(record["gains"])
     assert_reproduces(name, record)
 
 
 def test_the_valve_tuned_set_is_a_gain_set_of_the_controllers_it_has():
-    """A controller whose valve tuning found no feasible trial (docs/valves.md) has no tuned_valve set."""
+    """A controller whose valve tuning found no feasible trial (docs/valves.md) has no tuned_valve set; a valve-aware
+    law's set was tuned told of the valve (hydroarc valves runs it valve-aware: its realistic variant)."""
     assert VALVE_TUNED and set(VALVE_TUNED) <= set(BUILTIN)
+    for name in VALVE_TUNED:
+        assert ("nominal" in tuned_records("arm", "tuned_valve")[name]) == registry.factory(name).valve_aware, name
     for name in BUILTIN:
         expected = {"paper", "tuned"} | ({"tuned_valve"} if name in VALVE_TUNED else set())
         assert set(registry.gain_sets(name)) == expected, name
@@ -132,13 +135,15 @@ def test_a_bad_plant_or_nominal_field_for_tuning_is_named(tmp_path, capsys, opti
 
 
 def test_a_tuning_told_of_a_valve_searches_the_valve_step():
-    """Told of a valve, a valve-aware law's search space gains the valve step's options (PID's does not), and every
-    training run tells the controller of it."""
+    """Told of a valve, a valve-aware law's search space gains the valve step's options (PID's all but the robust
+    term's, which it does not take), and every training run tells the controller of it."""
     told = {"valve_bandwidth_hz": 80, "valve_damping": 0.7}
     space = tuning.search_space("observer", nominal=told)
     assert {"valve_filter", "valve_k4", "valve_k5", "valve_bandwidth_error"} <= set(space)
     assert "valve_filter" not in tuning.search_space("observer")
-    assert "valve_filter" not in tuning.search_space("pid", nominal=told)
+    pid = tuning.search_space("pid", nominal=told)
+    assert {"valve_filter", "valve_k4", "valve_k5"} <= set(pid) and "valve_bandwidth_error" not in pid
+    assert "valve_filter" not in tuning.search_space("pid")
     runs = tuning.training_scenarios("observer", tuning.paper_options("observer", space), nominal=told)
     assert all(sc.nominal_valve() == told for _, sc in runs)
 

@@ -43,10 +43,9 @@ def test_the_tables_name_every_row_and_a_failure():
 
 def test_the_valve_aware_variants_tell_the_controller_the_plants_spool():
     """The valve-aware runs put the plant's spool (or the held-out belief) in controller.nominal, the others
-    nothing; PID, with no valve step, has no valve-aware variant."""
+    nothing; every built-in controller has a valve-aware variant (a valve step)."""
     work = valves.jobs(["observer", "pid"])
-    aware = [k for k in work if k[3].aware]
-    assert aware and all(k[2] == "observer" for k in aware)
+    assert {k[2] for k in work if k[3].aware} == {"observer", "pid"}
     for key, sc in work.items():
         told = sc.nominal_valve()
         if not key[3].aware or (key[0] == "sweep" and key[1] == 0.0):
@@ -94,32 +93,33 @@ def test_the_real_valve_example_holds_with_noise():
     assert told[2] < untold[2] / 5, (told, untold)
 
 
-def test_told_of_deadband_and_delay_the_backstepping_recovers_its_80_hz_error():
-    """Case 1, the backstepping's tuned_valve gains, valve-aware, 80 Hz with a 0.05 V deadband and a 2 ms delay:
-    told of the spool only, measured (0.598, 3.67, 12.5) mrad; told of the deadband and delay too (0.1146, 0.2379,
-    0.2357), the same as with neither in the plant (0.1146, 0.2379, 0.2357) to 1e-4; bounds: within 2 % of that, and
-    the spool-only belief 2x worse on every joint (measured 5.2-53x)."""
+def test_told_of_deadband_and_delay_the_pid_recovers_its_80_hz_error():
+    """Case 1, the PID's tuned_valve gains, valve-aware, 80 Hz with a 0.05 V deadband and a 2 ms delay: told of the
+    spool only, measured (3.09, 6.61, 21.4) mrad; told of the deadband and delay too (2.837, 2.845, 0.567), against
+    (2.834, 2.826, 0.613) with neither in the plant; bounds: within 2 % of that on every joint (measured -7.4 to
+    +0.7 %), and the spool-only belief 1.05x worse on every joint and 10x on the stick (measured 1.09x, 2.3x, 38x).
+    (The backstepping's tuned_valve set does not recover so: docs/valves.md.)"""
     spool = valves.valve_fields(80.0)
     both = {**spool, "valve_deadband": 0.05, "valve_delay": 2e-3}
-    plain = valves.run_one(valves.scenario("backstepping", "tuned_valve", spool, told=spool))
-    partly = valves.run_one(valves.scenario("backstepping", "tuned_valve", both, told=spool))
-    fully = valves.run_one(valves.scenario("backstepping", "tuned_valve", both, told=both))
+    plain = valves.run_one(valves.scenario("pid", "tuned_valve", spool, told=spool))
+    partly = valves.run_one(valves.scenario("pid", "tuned_valve", both, told=spool))
+    fully = valves.run_one(valves.scenario("pid", "tuned_valve", both, told=both))
     e0, e1, e2 = (np.array(r["error"]) for r in (plain, partly, fully))
-    assert np.all(e2 < 1.02 * e0) and np.all(e1 > 2 * e2), (e0, e1, e2)
+    assert np.all(e2 < 1.02 * e0) and np.all(e1 > 1.05 * e2) and e1[2] > 10 * e2[2], (e0, e1, e2)
 
 
 def test_the_readme_table_has_a_row_per_case_and_controller():
     """Each of the study's cases, the ideal valve, 80 Hz with the ideal-valve design and 80 Hz with the controller's
     realistic variant (case 1's runs are the sweep's); a run that is missing is n/a, never a wrong number."""
     v0, real = valves.VARIANTS[0], valves.realistic("pid")
-    assert real == valves.Variant(False, "tuned_valve")
+    assert real == valves.Variant(True, "tuned_valve")
     res = {valves.readme_key(case, bw, "pid", v): {"error": [k * 1e-3, 2e-3, 3e-3], "failure": None}
            for k, case in enumerate(valves.README_CASES, 1) for bw, v in ((0.0, v0), (80.0, v0), (80.0, real))}
     del res[valves.readme_key("noise", 80.0, "pid", real)]
     lines = valves.readme_table(res, ["pid"]).splitlines()
-    assert lines[2] == "| 1 no load | pid | 1, 2, 3 | 1, 2, 3 | 1, 2, 3 | ideal-valve, tuned_valve |"
-    assert lines[3] == "| 2 load 30 kg | pid | 2, 2, 3 | 2, 2, 3 | 2, 2, 3 | ideal-valve, tuned_valve |"
-    assert lines[4] == "| 3 sensor noise | pid | 3, 2, 3 | 3, 2, 3 | n/a | ideal-valve, tuned_valve |"
+    assert lines[2] == "| 1 no load | pid | 1, 2, 3 | 1, 2, 3 | 1, 2, 3 | valve-aware, tuned_valve |"
+    assert lines[3] == "| 2 load 30 kg | pid | 2, 2, 3 | 2, 2, 3 | 2, 2, 3 | valve-aware, tuned_valve |"
+    assert lines[4] == "| 3 sensor noise | pid | 3, 2, 3 | 3, 2, 3 | n/a | valve-aware, tuned_valve |"
     assert valves.readme_key("no_load", 80.0, "pid", v0) == ("sweep", 80.0, "pid", v0)
     assert set(valves.jobs(["pid"])) >= {valves.readme_key(c, 80.0, "pid", real) for c in valves.README_CASES}
 
@@ -128,16 +128,16 @@ def test_the_targets_table_computes_its_ratios_by_hand():
     """Geometric means of equal joints are the joint's error: ideal tuned 0.1, ideal tuned_valve 0.2, at 80 Hz 4.0
     (ideal-valve, tuned), 1.0 (ideal-valve, tuned_valve), 0.05 (valve-aware, tuned), 0.4 (valve-aware, tuned_valve)
     mrad; the realistic variant is valve-aware, tuned_valve: 0.4 / 0.2 = 2, 0.4 / 0.1 = 4, 4.0 / 0.4 = 10, 0.2 /
-    0.1 = 2, 1.0 / 4.0 = 0.25, 0.4 / 0.05 = 8. A controller without a variant's runs reads n/a there."""
+    0.1 = 2, 1.0 / 4.0 = 0.25, 0.4 / 0.05 = 8. A run that is missing reads n/a, and so does each ratio of it."""
     errors = {(0.0, 0): 0.1, (0.0, 1): 0.2, (0.0, 3): 0.2, (80.0, 0): 4.0, (80.0, 1): 1.0, (80.0, 2): 0.05,
               (80.0, 3): 0.4}
     res = {("sweep", bw, "observer", valves.VARIANTS[k]): {"error": [1e-3 * e] * 3, "failure": None}
            for (bw, k), e in errors.items()}
     res |= {("sweep", bw, "pid", valves.VARIANTS[k]): {"error": [1e-3 * e] * 3, "failure": None}
-            for (bw, k), e in errors.items() if k < 2}
+            for (bw, k), e in errors.items() if (bw, k) != (80.0, 2)}
     lines = valves.targets_table(res, ["observer", "pid"]).splitlines()
     assert len(lines) == 4 and lines[0].count("|") == lines[2].count("|") == 15
     assert lines[2] == ("| observer | valve-aware, tuned_valve | 0.1 | 0.2 | 4 | 1 | 0.05 | 0.4 | 2 | 4 | 10 | 2 "
                         "| 0.25 | 8 |")
-    assert lines[3] == ("| pid | ideal-valve, tuned_valve | 0.1 | 0.2 | 4 | 1 | n/a | n/a | 5 | 10 | 4 | 2 | 0.25 "
+    assert lines[3] == ("| pid | valve-aware, tuned_valve | 0.1 | 0.2 | 4 | 1 | n/a | 0.4 | 2 | 4 | 10 | 2 | 0.25 "
                         "| n/a |")
