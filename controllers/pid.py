@@ -47,6 +47,7 @@ fixed (V1 = Vh1 + swept A1 x with swept = 0).
 
 from __future__ import annotations
 
+import inspect
 from typing import NamedTuple
 
 import numpy as np
@@ -72,8 +73,6 @@ DEFAULT_KP = (15.0, 20.0, 20.0)      # position loop [1/s]
 DEFAULT_KI = (22.5, 40.0, 40.0)      # integral [1/s^2] (= 0.1 kp^2)
 DEFAULT_KD = (0.0, 0.0, 0.0)         # extra velocity-error feedback [-]
 DEFAULT_KPRESS = (35.0, 50.0, 50.0)  # load-pressure feedback [1/s]
-#: the valve step's options the PID does not take: its robust term, which needs step 2's error (module docstring)
-NO_ROBUST_TERM = ("valve_bandwidth_error", "valve_eps")
 
 
 @njit(cache=True)
@@ -98,6 +97,7 @@ class PIDGains(NamedTuple):
     accel: float         # 1: inertia feed-forward in the force set point; 0: gravity only
     dt: float            # controller period [s]
     valve: ValveStep     # the spool step (order 0 where the nominal valve is ideal)
+    no_z3: np.ndarray    # (n,) zeros: the valve step's z3, whose robust term the PID does not take
 
 
 class PIDState(NamedTuple):
@@ -140,7 +140,7 @@ def pid_step(chain, fit, hyd, g, state, q, qd, P1, P2, ref):
         push = e[i] * xp[i]
         if not ((u_raw[i] >= u_max and push > 0.0) or (u_raw[i] <= -u_max and push < 0.0)):
             integ[i] = integ[i] + g.dt * e[i]
-    return valve_step(g.valve, state.valve, u, np.zeros(n))   # no robust term: valve.delta = 0
+    return valve_step(g.valve, state.valve, u, g.no_z3)   # no robust term: valve.delta = 0
 
 
 class PID(CommittedGains, JointOptions, Controller):
@@ -164,10 +164,11 @@ class PID(CommittedGains, JointOptions, Controller):
     @classmethod
     def search_space_for(cls, nominal: NominalModel) -> dict[str, Gain]:
         """:attr:`search_space` with every gain of n entries, and the valve step's options it takes where the nominal
-        model has a valve."""
+        model has a valve (not its robust term's, which needs step 2's error: module docstring)."""
         n = nominal.n_joints
         space = valve_space(dict(cls.search_space) if n == 3 else joint_space(cls.search_space, n), nominal)
-        return {opt: g for opt, g in space.items() if opt not in NO_ROBUST_TERM}
+        takes = inspect.signature(cls.__init__).parameters
+        return {opt: g for opt, g in space.items() if opt in takes}
 
     def __init__(self, nominal: NominalModel, dt: float, kp=DEFAULT_KP, ki=DEFAULT_KI,
                  kd=DEFAULT_KD, kpress=DEFAULT_KPRESS, accel_ff: bool = True,
@@ -180,7 +181,7 @@ class PID(CommittedGains, JointOptions, Controller):
         self.gains = PIDGains(self.joint_numbers("kp", kp), self.joint_numbers("ki", ki, positive=False),
                               self.joint_numbers("kd", kd, positive=False),
                               self.joint_numbers("kpress", kpress, positive=False), 1.0 if accel_ff else 0.0, self.dt,
-                              self.valve)
+                              self.valve, np.zeros(self.n))
         self.hyd = nominal.hydraulics
         self.fit = fit_cylinders(nominal.dynamics, nominal.joint_range, nominal.hydraulics.swept, self.joints)
 

@@ -1,4 +1,4 @@
-"""The spool as one more design step: the valve-aware end of the backstepping and ARC laws.
+"""The spool as one more design step: the valve-aware end of the backstepping, the ARC laws and the PID.
 
 The laws' step 2 ends in the desired valve opening x_d = u(Q_Ld) of eq. (23): the command an ideal valve
 would need. A real servo valve's spool follows its command with a lag; where the controller's nominal model
@@ -26,11 +26,15 @@ sampled spool loop then stays inside the unit circle), and a nominal spool faste
 (it settles within about a period).
 
 The bandwidth is uncertain (a relative error |w_true / w - 1| <= ``bandwidth_error``): the true spool
-then leaves the model by e = x_v - x^_v with |e| <= bandwidth_error / (1 - bandwidth_error) sup|u - x^_v|
-(first order; the second order's bound has the same form), a load flow (dQ_L/du) e that step 2 does not know.
-The robust term takes it on in step 2's own error z3 = P_L - P_Ld:
-    x_d <- x_d - bandwidth_error |u_prev - x^_v| tanh(z3 / eps3),
-which opposes the flow error wherever |z3| >> eps3 [N] (a smooth sign: no switching at z3 = 0).
+then leaves the model by e = x_v - x^_v, driven by (w_true - w)(u - x^_v) in the channel the command enters,
+with |e| <= bandwidth_error / (1 - bandwidth_error) sup|u - x^_v| (first order; the second order's bound has the
+same form), a load flow (dQ_L/du) e that step 2 does not know. The robust term is on the command, with that
+drive's amplitude and step 2's own error z3 = P_L - P_Ld for its sign:
+    u <- u - bandwidth_error |u - x^_v| tanh(z3 / eps3),
+which opposes the flow error wherever |z3| >> eps3 [N] (a smooth sign: no switching at z3 = 0). It comes after
+the derivatives: in the spool target, where an earlier form had it, the backward differences differentiate its
+switching and the inverse's lead multiplies it, by about (1 - pole) / (w dt) per sample (10 at 10 Hz with the
+1 ms filter), and on a 10 Hz spool that drove every valve into chatter (docs/controllers.md, "The valve step").
 
 Told of the spool's deadband db (``valve_deadband`` [V], an overlap: the valve opens by x_v - db sign(x_v) past it)
 the step aims the spool at the opening's inverse, s_d = x_d + db tanh(x_d / (:data:`DEADBAND_SMOOTHING` db)) in
@@ -44,7 +48,8 @@ commands as they are sent, is the spool as it will be d later, so z4 compares th
 prediction of a Smith predictor, for the valve's part of the loop only: the pressures and the motion are still fed
 back late).
 
-With an ideal valve in the nominal model (order 0, no deadband, no delay) :func:`valve_step` returns the law's own
+The PID ends in the same step with z3 = 0 and no robust term (it has no step 2 and no P_Ld); its command is its
+x_d. With an ideal valve in the nominal model (order 0, no deadband, no delay) :func:`valve_step` returns the law's own
 command array untouched: the laws are then what they were, bit for bit.
 """
 
@@ -187,10 +192,7 @@ def valve_step(vs, st, xd, z3):
     w = vs.omega
     for i in range(n):
         x, z = st.spool[0, i], st.spool[1, i]
-        target = xd[i]
-        if vs.order > 0:
-            target -= vs.delta * abs(st.u[i] - x) * np.tanh(z3[i] / vs.eps[i])
-        target = saturate(target, vs.u_max)
+        target = saturate(xd[i], vs.u_max)
         if vs.delay > 0.0:
             target = saturate(target + vs.delay * filtered_rate(vs, st, 2, i, target, 0.0), vs.u_max)
         if vs.deadband > 0.0:
@@ -205,6 +207,10 @@ def valve_step(vs, st, xd, z3):
             zd = (r1 - vs.k4 * z4) / w
             r2 = filtered_rate(vs, st, 1, i, zd, vs.filt)
             ui = x + 2.0 * vs.zeta * z + (r2 - vs.k5 * (z - zd)) / w
+        if vs.order > 0 and vs.delta > 0.0:
+            # the robust term on the command itself, after the derivatives: in the target their lead would
+            # multiply its switching (module docstring)
+            ui -= vs.delta * abs(ui - x) * np.tanh(z3[i] / vs.eps[i])
         ui = saturate(ui, vs.u_max)
         u[i] = ui
         st.u[i] = ui

@@ -552,7 +552,7 @@ def _add_tune(sub) -> None:
                    help="trials right after the paper gains': a gain set of the controller (tuned, tuned_valve) "
                         "or a scenario file whose controller it is (its gains), each clipped into the ranges")
     p.add_argument("--narrow", type=float, default=None, metavar="FRACTION",
-                   help="search only the box the starts span, widened on each side by FRACTION (0-1] of each "
+                   help="search only the box the starts span, widened on each side by FRACTION (0.001-1) of each "
                         "range (on its log scale where the range is log)")
     p.add_argument("--hold", default=None, metavar="SET",
                    help="also run the training cases on the machine's own plant (without --plant, told nothing "

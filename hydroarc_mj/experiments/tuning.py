@@ -8,10 +8,10 @@ gains (clipped into the ranges), so the history shows where tuning started; ``--
 after it from other gain sets or scenario files (a feasible start, such as the "tuned" set of a law told of a
 valve, bounds what the tuning ends with).
 
-A trial is :data:`RUNS_PER_TRIAL` closed-loop runs, in parallel on Dask (an embedded LocalCluster or
-a scheduler's address): the training scenarios (the paper's three cases) on the nominal arm and on a
-perturbed arm (beta_e x :data:`PERTURBED_BETA`, every flow gain x :data:`PERTURBED_KQ`; the controller
-is not told).
+A trial is :data:`RUNS_PER_TRIAL` closed-loop runs (and, with ``--hold``, the held runs), in parallel on Dask
+(an embedded LocalCluster or a scheduler's address): the training scenarios (the paper's three cases) on the
+nominal arm and on a perturbed arm (beta_e x :data:`PERTURBED_BETA`, every flow gain x :data:`PERTURBED_KQ`;
+the controller is not told).
 
 * Objective: the geometric mean over joints and training cases of max|e| after the settling time
   (0.5 s), on the nominal arm [rad].
@@ -75,6 +75,7 @@ ROBUST_RATIO = 3.0                    # perturbed max|e| within this factor of t
 RUNS_PER_TRIAL = 2 * len(TRAINING_CASES)
 CONSTRAINTS = ("valve_tv", "saturation", "robustness", "diverged")
 INFEASIBLE_OBJECTIVE = 1.0            # [rad] the objective of a trial whose runs diverged or failed
+MIN_NARROW = 1e-3                     # the narrowest --narrow: a tenth of a percent of each range on each side
 HOLD_RATIO = 1.2                      # a held set's objective on the machine's own plant may grow by this factor
 HELD = "held"                         # the runs of the hold constraint: (case, HELD)
 
@@ -98,7 +99,7 @@ class Evaluation:
 
     objective: float                      # [rad] geometric mean of max|e| after 0.5 s
     constraints: dict                     # name -> value (<= 0: met)
-    metrics: dict                         # (case, "nominal" | "perturbed") -> RunResult.metrics()
+    metrics: dict                         # (case, "nominal" | "perturbed" | HELD) -> RunResult.metrics()
 
     @property
     def feasible(self) -> bool:
@@ -216,11 +217,12 @@ def narrowed_space(space: dict[str, Gain], points: list[dict], fraction: float) 
     """``space`` narrowed to the box that ``points`` (Optuna parameters, as :func:`params_of_options` gives)
     span: per searched entry, on its sampling scale (log where the range is log), from the points' least to
     their largest value, widened on each side by ``fraction`` of the entry's range and clipped into it.
-    ``fraction`` in (0, 1] (1: the whole range again); held entries stay held."""
+    ``fraction`` in [:data:`MIN_NARROW`, 1] (1: the whole range again); held entries stay held, and each box
+    holds every point (its edges are taken no closer to the points than the points themselves)."""
+    if not (isinstance(fraction, (int, float)) and MIN_NARROW <= fraction <= 1.0):
+        raise TuningError(f"--narrow must be a fraction of each range in [{MIN_NARROW:g}, 1]; got {fraction!r}")
     if not points:
         raise TuningError("--narrow needs at least one --start: the box is the one the starts span")
-    if not (isinstance(fraction, (int, float)) and 0.0 < fraction <= 1.0):
-        raise TuningError(f"--narrow must be a fraction of each range in (0, 1]; got {fraction!r}")
     lows: dict = {opt: [] for opt in space}
     highs: dict = {opt: [] for opt in space}
     for opt, _, key, lo, hi in _entries(space):
@@ -229,7 +231,10 @@ def narrowed_space(space: dict[str, Gain], points: list[dict], fraction: float) 
             back = math.exp if space[opt].log else float
             values = [to(p[key]) for p in points]
             pad = fraction * (to(hi) - to(lo))
-            lo, hi = max(lo, back(min(values) - pad)), min(hi, back(max(values) + pad))
+            least, largest = min(p[key] for p in points), max(p[key] for p in points)
+            # exp(log v) need not be v: the edges never pass the points they were widened from
+            lo = max(lo, min(least, back(min(values) - pad)))
+            hi = min(hi, max(largest, back(max(values) + pad)))
         lows[opt].append(lo)
         highs[opt].append(hi)
     return {opt: g._replace(low=tuple(lows[opt]), high=tuple(highs[opt])) for opt, g in space.items()}
@@ -346,13 +351,18 @@ def held_objective(name: str, options: dict, executor=None, machine: str = PAPER
 
 
 def hold_of(name: str, gain_set: str, executor=None, machine: str = PAPER_MACHINE) -> Hold:
-    """The hold constraint of gain set ``gain_set`` (its objective on the machine's own plant, run here); a
-    TuningError names a set the controller lacks."""
+    """The hold constraint of gain set ``gain_set`` (its objective on the machine's own plant, run on
+    ``executor`` or here); a TuningError names a set the controller lacks or one that fails there (no reference
+    to hold to)."""
     try:
         options = registry.resolve_gain_set(name, gain_set, machine)[1]
     except ValueError as exc:
         raise TuningError(f"--hold {gain_set!r}: {exc}") from None
-    return Hold(gain_set, held_objective(name, options, executor, machine))
+    reference = held_objective(name, options, executor, machine)
+    if reference >= INFEASIBLE_OBJECTIVE:
+        raise TuningError(f"--hold {gain_set!r}: {name}'s {gain_set} gains diverge or fail on the machine's own "
+                          "plant; there is no objective to hold")
+    return Hold(gain_set, reference)
 
 
 def evaluate(name: str, options: dict, executor=None, machine: str = PAPER_MACHINE,
@@ -576,5 +586,5 @@ def merge_record(name: str, record: dict, gain_file: Path) -> Path:
     return gain_file
 
 
-__all__ = ["CONSTRAINTS", "HOLD_RATIO", "Evaluation", "Hold", "TRAINING_CASES", "TuningError", "evaluate",
-           "narrowed_space", "score", "search_space", "tune"]
+__all__ = ["CONSTRAINTS", "HELD", "HOLD_RATIO", "MIN_NARROW", "Evaluation", "Hold", "TRAINING_CASES", "TuningError",
+           "evaluate", "hold_of", "narrowed_space", "objective_of", "score", "search_space", "tune"]

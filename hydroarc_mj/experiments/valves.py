@@ -5,16 +5,18 @@ The plant's spool is a second-order system of :data:`DAMPING` (``valve_bandwidth
 with the "tuned" gains (tuned with the ideal valve) and with the "tuned_valve" gains (the same protocol with an 80
 Hz, 0.7-damped spool in the training plant, ``controllers/tuned_valve_gains.toml``), and, for a law with a valve
 step (:attr:`~hydroarc_mj.control.controller.Controller.valve_aware`, :mod:`controllers.valve_step`), its
-valve-aware design told of the plant's spool with each set. Four outputs:
+valve-aware design told of the plant's spool with each set. Five outputs:
 
 * the table: case 1, every controller and variant, the valve ideal and at :data:`TABLE_BANDWIDTHS`;
-* what a real valve costs: the table's geometric means at :data:`TARGET_BANDWIDTH` and with the ideal valve, and
+* what a real valve costs: the table's geometric means at :data:`REAL_BANDWIDTH` and with the ideal valve, and
   their ratios (:func:`targets_table`);
 * the held-out valves: plants no tuning saw (:data:`HELDOUT`: other bandwidths, a belief 20 % off the true
   bandwidth, deadband and delay together, the excavator with its own valves), each with what the valve-aware
   design is told;
 * the picture: the geometric mean over the joints of max|e| after 0.5 s against the bandwidth
-  (:data:`SWEEP_BANDWIDTHS`), a panel per controller, a line per variant.
+  (:data:`SWEEP_BANDWIDTHS`), a panel per controller, a line per variant;
+* the README's table: the study's three cases with the ideal valve and at :data:`REAL_BANDWIDTH`, today's design
+  beside the realistic variant (:func:`readme_table`).
 
 The metric is the study's (max|e| after 0.5 s, per joint). Every run is an independent scenario on the one
 executor; a run that fails is a row with its failure, never a lost table.
@@ -53,7 +55,7 @@ class Variant(NamedTuple):
 VARIANTS = tuple(Variant(aware, g) for aware in (False, True) for g in GAIN_SETS)
 TABLE_BANDWIDTHS = (0.0, 300.0, 150.0, 80.0)                      # [Hz]; 0 the ideal valve
 README_CASES = ("no_load", "load", "noise")                        # the study's cases, the README's rows
-README_BANDWIDTH = 80.0                                            # [Hz] the README's realistic valve
+REAL_BANDWIDTH = 80.0                                              # [Hz] the realistic valve: tuned_valve's
 SWEEP_BANDWIDTHS = (20.0, 30.0, 50.0, 80.0, 120.0, 200.0, 300.0, 500.0, 1000.0)
 
 
@@ -81,7 +83,6 @@ HELDOUT = (
 )
 DOCS_TABLE, DOCS_HELDOUT, DOCS_README = "valve-table", "valve-heldout", "valve-readme"
 DOCS_TARGETS = "valve-targets"
-TARGET_BANDWIDTH = 80.0                                            # [Hz] the valve the tuned_valve sets trained with
 
 
 def scenario(controller: str, gain_set: str, fields: dict, case: str = CASE, machine: str = "arm",
@@ -123,7 +124,7 @@ def jobs(controllers) -> list:
                 if has_variant(c, v, machine):
                     out["heldout", label, c, v] = variant_scenario(c, v, fields, told, case, machine)
         for case in README_CASES[1:]:     # case 1's are the sweep's
-            for bw, v in ((0.0, VARIANTS[0]), (README_BANDWIDTH, VARIANTS[0]), (README_BANDWIDTH, realistic(c))):
+            for bw, v in ((0.0, VARIANTS[0]), (REAL_BANDWIDTH, VARIANTS[0]), (REAL_BANDWIDTH, realistic(c))):
                 out[readme_key(case, bw, c, v)] = variant_scenario(c, v, valve_fields(bw), valve_fields(bw), case)
     return out
 
@@ -203,7 +204,7 @@ def readme_table(res: dict, controllers) -> str:
     variant."""
     from hydroarc_mj.reports.docs_tables import CASE_LABELS
 
-    bw = README_BANDWIDTH
+    bw = REAL_BANDWIDTH
     lines = [f"| case | controller | ideal valve (tuned) | {bw:g} Hz valve, ideal-valve design (tuned) | {bw:g} Hz "
              "valve, for the valve | which |", "|---|---|---|---|---|---|"]
     for case in README_CASES:
@@ -224,11 +225,12 @@ def geometric(r: dict | None) -> float:
 
 def targets_table(res: dict, controllers) -> str:
     """Case 1, the geometric mean over the joints of max|e| after 0.5 s [mrad] with the ideal valve and at
-    :data:`TARGET_BANDWIDTH` in every variant, and the ratios that say what a real valve costs: the realistic
+    :data:`REAL_BANDWIDTH` in every variant, and the ratios that say what a real valve costs: the realistic
     variant (:func:`realistic`) at that valve against its own gains with the ideal valve and against the tuned
     set's, today's design (ideal-valve, tuned) against it, its gains' price with the ideal valve, and per design
-    the tuned_valve set against the tuned one at that valve (below 1: better)."""
-    bw = TARGET_BANDWIDTH
+    the tuned_valve set against the tuned one at that valve (each ratio below 1 where its first term is the smaller
+    error, so "today / realistic" above 1 where the realistic variant is better)."""
+    bw = REAL_BANDWIDTH
 
     def g(b, c, v):
         return geometric(res.get(("sweep", b, c, v)))

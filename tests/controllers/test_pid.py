@@ -68,7 +68,7 @@ def test_bad_options_raise():
 
 def test_told_of_an_80_hz_spool_the_pid_keeps_its_ideal_valve_error():
     """Case 1, tuned gains (not retuned), an 80 Hz, 0.7-damped spool: measured max|e| after 0.5 s (2.13, 5.31, 0.458)
-    mrad with the ideal valve, (2.29, 14.6, 44.8) not told of the spool, (2.12, 5.25, 0.431) told of it (the valve
+    mrad with the ideal valve, (2.29, 14.6, 44.8) not told of the spool, (2.11, 5.25, 0.431) told of it (the valve
     step, no robust term). Bounds: told within 1.1x of the ideal valve's error on every joint, the boom 2x and the
     stick 20x better than not told (measured 2.8x, 104x); the robust term the PID does not take is refused."""
     from hydroarc_mj.experiments import valves

@@ -135,15 +135,39 @@ def test_the_command_and_the_spool_model_stop_at_the_valve_limit():
 
 
 def test_the_robust_term_opposes_step_2s_error():
-    """Once the spool model lags the command, a large z3 > 0 (too much load force) lowers the target opening by
-    bandwidth_error |u_prev - x^_v|, a large z3 < 0 raises it: the command moves with the target."""
+    """Once the spool model lags the command, a large z3 > 0 (too much load force) lowers the command by
+    bandwidth_error |u - x^_v| (u the command without the term), a large z3 < 0 raises it by as much; the spool
+    model is driven by the command sent."""
     vs = valve_step_constants(told(), DT, valve_bandwidth_error=0.2)
-    commands = {}
+    commands, spools = {}, {}
     for sign in (1.0, 0.0, -1.0):
         st = valve_step_state(vs)
-        valve_step(vs, st, np.full(3, 1.0), np.zeros(3))   # the model now lags a 1 V command
-        commands[sign] = valve_step(vs, st, np.full(3, 1.0), np.full(3, sign * 1e9))
-    assert np.all(commands[1.0] < commands[0.0]) and np.all(commands[-1.0] > commands[0.0])
+        valve_step(vs, st, np.full(3, 0.5), np.zeros(3))   # the model now lags a 0.5 V command
+        spools[sign] = st.spool[0].copy()
+        commands[sign] = valve_step(vs, st, np.full(3, 0.5), np.full(3, sign * 1e9))
+        np.testing.assert_array_equal(st.u, commands[sign])
+    drive = np.abs(commands[0.0] - spools[0.0])
+    assert np.all(drive > 0.1) and np.all(np.abs(commands[0.0]) + drive * 0.2 < vs.u_max)
+    np.testing.assert_allclose(commands[1.0], commands[0.0] - 0.2 * drive, rtol=1e-12)
+    np.testing.assert_allclose(commands[-1.0], commands[0.0] + 0.2 * drive, rtol=1e-12)
+
+
+def test_the_robust_term_leaves_a_10_hz_spool_loop_calm():
+    """The term on the command after the derivatives: z3 switching sign every sample on a 10 Hz spool (the
+    excavator's) moves the command by the term's amplitude, 0.2 |u - x^_v|, and no more; in the spool target the
+    lead multiplied each switch by about (1 - pole) / (w dt) = 10, and the command's swing grew to the valve limits.
+    Measured over 200 samples of a 0.3 V target: the command at most 0.24 V from the term-free one (bound 0.3 V;
+    the term in the target: 11.0 V, the command swinging across the +-10 V range)."""
+    vs = valve_step_constants(told(10.0, damping=1.0), DT, valve_bandwidth_error=0.2)
+    calm = vs._replace(delta=0.0)
+    st, st0 = valve_step_state(vs), valve_step_state(calm)
+    worst = 0.0
+    for k in range(200):
+        z3 = np.full(3, (1.0 if k % 2 else -1.0) * 1e9)
+        u = valve_step(vs, st, np.full(3, 0.3), z3)
+        u0 = valve_step(calm, st0, np.full(3, 0.3), z3)
+        worst = max(worst, float(np.max(np.abs(u - u0))))
+    assert worst < 0.3, worst
 
 
 @pytest.mark.parametrize("option, value, text", [

@@ -85,7 +85,8 @@ def assert_reproduces(name: str, record: dict, machine: str = "arm") -> None:
     ev = tuning.evaluate(name, dict(record["gains"]), machine=machine, plant=record.get("plant"),
                          nominal=record.get("nominal"), hold=hold)
     if hold is not None:   # the held set's own objective on the machine's plant, as recorded
-        assert tuning.hold_of(name, hold.gain_set, machine=machine) == hold
+        again = tuning.hold_of(name, hold.gain_set, machine=machine)
+        assert again.gain_set == hold.gain_set and again.reference == pytest.approx(hold.reference, rel=1e-9, abs=0)
     assert ev.objective == pytest.approx(record["objective"], rel=1e-9, abs=0)
     for key, value in record["constraints"].items():
         assert ev.constraints[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
@@ -109,7 +110,8 @@ def test_the_valve_tuned_gains_reproduce_their_recorded_objective(name):
     if "nominal" in record:     # tuned told of the spool: a valve-aware law, its valve step searched with the gains
         assert registry.factory(name).valve_aware
         assert record["nominal"] == valve and "--nominal valve_bandwidth_hz=80 valve_damping=0.7" in record["command"]
-        assert {"valve_filter", "valve_k4", "valve_k5"} <= set(record["gains"])
+        searched = set(tuning.search_space(name, nominal=valve)) - set(tuning.search_space(name))
+        assert searched and searched <= set(record["gains"]), "the valve step's searched options are recorded"
     assert_reproduces(name, record)
 
 
@@ -279,9 +281,14 @@ def test_narrowed_space_by_hand():
     assert whole["k1"].low[0] == pytest.approx(10.0) and whole["K2"].high == pytest.approx((10.0, 10.0))
     with pytest.raises(tuning.TuningError, match="--narrow needs at least one --start"):
         tuning.narrowed_space(space, [], 0.1)
-    for bad in (0.0, 1.5, -0.1):
-        with pytest.raises(tuning.TuningError, match=r"--narrow must be a fraction of each range in \(0, 1\]"):
+    for bad in (0.0, 1.5, -0.1, 1e-17, math.nan):
+        with pytest.raises(tuning.TuningError, match=r"--narrow must be a fraction of each range in \[0.001, 1\]"):
             tuning.narrowed_space(space, points, bad)
+    # a start on a log range's top (exp(log v) need not be v) and the narrowest box: every start inside, searched
+    top = [{"k1": 1e4, "K2[0]": 10.0, "K2[1]": 0.0}, {"k1": 5000.000000000001, "K2[0]": 10.0, "K2[1]": 0.0}]
+    thin = tuning.narrowed_space(space, top, tuning.MIN_NARROW)
+    assert thin["k1"].high[0] == 1e4 and thin["k1"].low[0] <= 5000.000000000001 < 1e4
+    assert thin["K2"].low[0] < 10.0 == thin["K2"].high[0] and thin["K2"].low[1] == 0.0 < thin["K2"].high[1]
 
 
 def test_the_hold_constraint_by_hand():
@@ -330,13 +337,16 @@ def test_a_narrowed_held_tuning_searches_the_box_and_records_both(tmp_path, monk
             assert np.all(v >= np.asarray(g.low) * (1 - 1e-12)) and np.all(v <= np.asarray(g.high) * (1 + 1e-12)), opt
     assert report.best["narrow"] == 0.05 and report.best["hold"] == {"gain_set": "tuned", "reference": 1.5e-4,
                                                                       "ratio": tuning.HOLD_RATIO}
-    assert report.best["constraints"]["hold"] <= 0.0
+    feasible = [h for h in report.history if all(v <= 0.0 for v in h["constraints"].values())]
+    assert report.best["objective"] == min(h["objective"] for h in feasible), "the best feasible trial, held"
+    assert report.best["constraints"]["hold"] == pytest.approx(report.best["objective"] / 100.0 - 1.0)
     back = tuning.read_history(tmp_path / "t" / "history.csv")
     assert [h["constraints"] for h in back] == [h["constraints"] for h in report.history]
 
 
 @pytest.mark.parametrize("extra, message", [(["--hold", "tuned_vlave"], "--hold 'tuned_vlave'"),
                                             (["--narrow", "0.1"], "--narrow needs at least one --start"),
+                                            (["--narrow", "0"], "--narrow must be a fraction"),
                                             (["--start", "tuned", "--narrow", "0"], "--narrow must be a fraction")])
 def test_a_bad_hold_or_narrow_is_named(tmp_path, capsys, extra, message):
     tune = ["tune", "--controller", "backstepping", "--trials", "1", "--out", str(tmp_path / "t"), *extra]

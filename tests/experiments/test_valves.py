@@ -69,6 +69,18 @@ def test_the_valve_aware_observer_recovers_its_ideal_valve_error_at_80_hz():
     assert np.all(e2 < 1.5 * e0) and np.all(e2 < e1 / 10), (e0, e1, e2)
 
 
+def test_told_of_the_excavators_10_hz_valves_the_backstepping_beats_its_ideal_valve_design():
+    """The excavator's case 1 with its own valves (10 Hz, damping 1), the backstepping's tuned gains and the valve
+    step's defaults: measured max|e| after 0.5 s 0.283, 0.529, 0.472, 16.8 mrad told of the valves against 0.442,
+    0.796, 0.657, 28.7 not told (the robust term in the spool target, its earlier form: 19.9, 9.89, 11.1, 129, every
+    valve chattering). Bound: told below 0.8x not told on every joint (measured 0.58-0.72x)."""
+    fields = valves.valve_fields(10.0, 1.0)
+    untold = valves.run_one(valves.scenario("backstepping", "tuned", fields, machine="excavator"))
+    told = valves.run_one(valves.scenario("backstepping", "tuned", fields, machine="excavator", told=fields))
+    e_untold, e_told = np.array(untold["error"]), np.array(told["error"])
+    assert e_told.shape == (4,) and np.all(e_told < 0.8 * e_untold), (e_told, e_untold)
+
+
 def test_the_command_names_a_missing_docs_block_before_running(tmp_path, capsys):
     from hydroarc_mj import cli
 
@@ -80,7 +92,7 @@ def test_the_command_names_a_missing_docs_block_before_running(tmp_path, capsys)
 
 def test_the_real_valve_example_holds_with_noise():
     """scenarios/examples/observer-real-valve.toml (case 3, an 80 Hz valve, the observer told of it, hand-set
-    gains): measured 0.190, 0.341, 0.268 mrad; the same gains not told of the valve 0.204, 0.857, 3.64 mrad. Bounds:
+    gains): measured 0.192, 0.340, 0.264 mrad; the same gains not told of the valve 0.204, 0.857, 3.61 mrad. Bounds:
     1.5x the measured error per joint, and the stick 5x better than not told."""
     from pathlib import Path
 
@@ -89,7 +101,7 @@ def test_the_real_valve_example_holds_with_noise():
     sc = load_scenario(Path(__file__).parents[2] / "scenarios" / "examples" / "observer-real-valve.toml")
     told = np.array(valves.run_one(sc)["error"])
     untold = np.array(valves.run_one(sc.override({"controller.nominal": {}}))["error"])
-    assert np.all(told < 1.5 * np.array([0.190e-3, 0.341e-3, 0.268e-3])), told
+    assert np.all(told < 1.5 * np.array([0.192e-3, 0.340e-3, 0.264e-3])), told
     assert told[2] < untold[2] / 5, (told, untold)
 
 
