@@ -111,7 +111,6 @@ class ValveStepState(NamedTuple):
     spool: np.ndarray   # (2, n) x^_v [V], z^ [V] (z = x_v' / w)
     last: np.ndarray    # (3, n) the previous sample's spool target, z_d and opening target [V]
     rate: np.ndarray    # (3, n) their filtered rates [V/s]
-    u: np.ndarray       # (n,) the last command sent [V]
     samples: np.ndarray  # (1,) samples since reset (the first has no backward difference)
 
 
@@ -159,7 +158,7 @@ def valve_space(space: dict, nominal) -> dict:
 def valve_step_state(vs: ValveStep) -> ValveStepState:
     """The valve step's state at the start of a run: the spool at rest at 0 V (as the plant's)."""
     n = vs.eps.shape[0]
-    return ValveStepState(np.zeros((2, n)), np.zeros((3, n)), np.zeros((3, n)), np.zeros(n), np.zeros(1))
+    return ValveStepState(np.zeros((2, n)), np.zeros((3, n)), np.zeros((3, n)), np.zeros(1))
 
 
 @njit(cache=True)
@@ -213,7 +212,6 @@ def valve_step(vs, st, xd, z3):
             ui -= vs.delta * abs(ui - x) * np.tanh(z3[i] / vs.eps[i])
         ui = saturate(ui, vs.u_max)
         u[i] = ui
-        st.u[i] = ui
         if vs.order > 0:
             st.spool[0, i], st.spool[1, i] = spool_step(vs.order, x, z, ui, vs.a11, vs.a12, vs.a21, vs.a22,
                                                         vs.b1, vs.b2, vs.u_max)

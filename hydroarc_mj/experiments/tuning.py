@@ -229,12 +229,11 @@ def narrowed_space(space: dict[str, Gain], points: list[dict], fraction: float) 
         if lo != hi:
             to = math.log if space[opt].log else float
             back = math.exp if space[opt].log else float
-            values = [to(p[key]) for p in points]
-            pad = fraction * (to(hi) - to(lo))
             least, largest = min(p[key] for p in points), max(p[key] for p in points)
+            pad = fraction * (to(hi) - to(lo))
             # exp(log v) need not be v: the edges never pass the points they were widened from
-            lo = max(lo, min(least, back(min(values) - pad)))
-            hi = min(hi, max(largest, back(max(values) + pad)))
+            lo = max(lo, min(least, back(to(least) - pad)))
+            hi = min(hi, max(largest, back(to(largest) + pad)))
         lows[opt].append(lo)
         highs[opt].append(hi)
     return {opt: g._replace(low=tuple(lows[opt]), high=tuple(highs[opt])) for opt, g in space.items()}

@@ -127,11 +127,20 @@ def test_the_command_and_the_spool_model_stop_at_the_valve_limit():
     vs = valve_step_constants(told(), DT)
     st = valve_step_state(vs)
     for _ in range(50):
+        before = st.spool.copy()
         u = valve_step(vs, st, np.array([9.9, -9.9, 0.0]), np.zeros(3))
         assert np.all(np.abs(u) <= vs.u_max)
         assert np.all(np.abs(st.spool[0]) <= vs.u_max)
-    # the spool model is driven by the command sent, which the law remembers
-    np.testing.assert_array_equal(st.u, u)
+    # the spool model is driven by the command sent
+    assert_driven_by(vs, before, st.spool, u)
+
+
+def assert_driven_by(vs, before, after, u):
+    """The spool model went from ``before`` to ``after`` under the command ``u`` (the plant's transition)."""
+    for i in range(u.shape[0]):
+        step = spool_step(vs.order, before[0, i], before[1, i], u[i], vs.a11, vs.a12, vs.a21, vs.a22, vs.b1, vs.b2,
+                          vs.u_max)
+        np.testing.assert_array_equal(after[:, i], step)
 
 
 def test_the_robust_term_opposes_step_2s_error():
@@ -143,10 +152,10 @@ def test_the_robust_term_opposes_step_2s_error():
     for sign in (1.0, 0.0, -1.0):
         st = valve_step_state(vs)
         valve_step(vs, st, np.full(3, 0.5), np.zeros(3))   # the model now lags a 0.5 V command
-        spools[sign] = st.spool[0].copy()
+        spools[sign] = st.spool.copy()
         commands[sign] = valve_step(vs, st, np.full(3, 0.5), np.full(3, sign * 1e9))
-        np.testing.assert_array_equal(st.u, commands[sign])
-    drive = np.abs(commands[0.0] - spools[0.0])
+        assert_driven_by(vs, spools[sign], st.spool, commands[sign])
+    drive = np.abs(commands[0.0] - spools[0.0][0])
     assert np.all(drive > 0.1) and np.all(np.abs(commands[0.0]) + drive * 0.2 < vs.u_max)
     np.testing.assert_allclose(commands[1.0], commands[0.0] - 0.2 * drive, rtol=1e-12)
     np.testing.assert_allclose(commands[-1.0], commands[0.0] + 0.2 * drive, rtol=1e-12)
