@@ -128,15 +128,65 @@ DEFAULT_KS3 = (50.0, 50.0, 40.0)         # robust part of the z3 feedback [1/s]
 DEFAULT_GAMMA = (500.0, 500.0, 50.0, 5e4, 5e4, 1e4)  # J: [kg m^2 s^2/rad^2 / (N m s)], d: [N m/rad]
 
 
+#: a cylinder's x(q) not of the pin form (a cylinder through a four-bar linkage) is a Chebyshev series in its joint
+#: angle over the joint range, of the least degree up to this whose x and x' meet CHEB_TOLERANCE and
+#: CHEB_SLOPE_TOLERANCE against the analytic model's x and dx/dq on CHEB_CHECK points (the excavator's bucket:
+#: degree 24, 3e-13 m and 2e-10 m/rad)
+CHEB_MAX_DEGREE = 40
+CHEB_TOLERANCE = 1e-12        # [m]
+CHEB_SLOPE_TOLERANCE = 1e-9   # [m/rad]
+CHEB_CHECK = 401
+PIN, MOTOR, SERIES = 0.0, 1.0, 2.0   # CylinderFit.linear: the closed form of each actuator's x(q)
+
+
 class CylinderFit(NamedTuple):
     """x(q) per actuator in closed form (see :func:`fit_cylinders`): a cylinder's L(q)^2 = c0 + c1 cos q +
-    c2 sin q, x = L - L0; a motor's (``linear`` 1) x = c0 + c1 q."""
+    c2 sin q, x = L - L0; a motor's (``linear`` 1) x = c0 + c1 q; a cylinder through a linkage (``linear`` 2) a
+    Chebyshev series in t = (2 q - lo - hi) / (hi - lo), its coefficients and those of its first two derivatives
+    in q in ``series`` (n, 3, CHEB_MAX_DEGREE + 1)."""
 
     c0: np.ndarray
     c1: np.ndarray
     c2: np.ndarray
     L0: np.ndarray
-    linear: np.ndarray   # 1.0: a rotary motor, x = c0 + c1 q; 0.0: a cylinder
+    linear: np.ndarray   # PIN 0.0: a cylinder between pins on its joint's two bodies; MOTOR 1.0; SERIES 2.0
+    lo: np.ndarray       # (n,) the joint range a SERIES fit covers [rad]
+    hi: np.ndarray
+    series: np.ndarray   # (n, 3, CHEB_MAX_DEGREE + 1) Chebyshev coefficients of x, x', x'' (zero but for SERIES)
+
+
+def _series_fit(dynamics, i, lo, hi, n):
+    """Chebyshev coefficients (3, CHEB_MAX_DEGREE + 1) of actuator i's x(q_i) and its derivatives, and the largest
+    errors of x and x' on CHEB_CHECK points of the range (the other joints at mid-range: x must not depend on
+    them)."""
+    mid = 0.5 * (lo + hi)
+    cheb = np.polynomial.chebyshev
+    scale = 2.0 / (hi[i] - lo[i])
+
+    def at(qi):
+        q = mid.copy()
+        q[i] = qi
+        return q
+
+    check = np.linspace(lo[i], hi[i], CHEB_CHECK)
+    t_check = (2 * check - lo[i] - hi[i]) / (hi[i] - lo[i])
+    x_check = np.array([dynamics.cylinder_x(at(v))[i] for v in check])
+    slope_check = np.array([dynamics.dxdq(at(v))[i] for v in check])
+    for deg in range(4, CHEB_MAX_DEGREE + 1):
+        nodes = np.cos(np.pi * (np.arange(deg + 1) + 0.5) / (deg + 1))
+        xs = np.array([dynamics.cylinder_x(at(0.5 * (lo[i] + hi[i]) + 0.5 * (hi[i] - lo[i]) * t))[i] for t in nodes])
+        coef = cheb.chebfit(nodes, xs, deg)
+        err = (float(np.max(np.abs(cheb.chebval(t_check, coef) - x_check))),
+               float(np.max(np.abs(cheb.chebval(t_check, cheb.chebder(coef)) * scale - slope_check))))
+        if err[0] <= CHEB_TOLERANCE and err[1] <= CHEB_SLOPE_TOLERANCE:
+            break
+    out = np.zeros((3, CHEB_MAX_DEGREE + 1))
+    out[0, :coef.size] = coef
+    d1 = cheb.chebder(coef) * scale
+    out[1, :d1.size] = d1
+    d2 = cheb.chebder(coef, 2) * scale * scale
+    out[2, :d2.size] = d2
+    return out, err
 
 
 def fit_cylinders(dynamics, joint_range, swept=None, joints=JOINT_NAMES) -> CylinderFit:
@@ -144,8 +194,11 @@ def fit_cylinders(dynamics, joint_range, swept=None, joints=JOINT_NAMES) -> Cyli
 
     A cylinder (``swept`` 1, the default for every actuator): exact for a two-force member between a pin
     fixed to the parent body and one fixed to the child body of the hinge (a point rotated about a fixed
-    axis keeps a squared distance to a fixed point that is affine in cos q, sin q); a residual above
-    1e-9 m^2 means the linkage is not of that form. A motor (``swept`` 0): x = c0 + c1 q (its gear), a
+    axis keeps a squared distance to a fixed point that is affine in cos q, sin q); where the residual is above
+    1e-9 m^2 (a cylinder through a linkage: the bucket's four-bar), a Chebyshev series in its own joint angle,
+    of the least degree that meets CHEB_TOLERANCE and CHEB_SLOPE_TOLERANCE (an x that depends on other joints, or
+    that no degree up to
+    CHEB_MAX_DEGREE meets, is an error naming the joint). A motor (``swept`` 0): x = c0 + c1 q (its gear), a
     residual above 1e-9 rad means it is not. ``joints`` names the joints in the errors.
     """
     L0 = np.asarray(dynamics.chain.L0, float)
@@ -153,6 +206,8 @@ def fit_cylinders(dynamics, joint_range, swept=None, joints=JOINT_NAMES) -> Cyli
     n = L0.shape[0]
     motor = np.zeros(n) if swept is None else (np.asarray(swept, float) == 0.0) * 1.0
     c = np.zeros((3, n))
+    series = np.zeros((n, 3, CHEB_MAX_DEGREE + 1))
+    kind = np.where(motor > 0, MOTOR, PIN)
     qs = np.linspace(lo, hi, 7)                       # (7, n)
     xs = np.array([dynamics.cylinder_x(q) for q in qs])
     L2 = (xs + L0) ** 2
@@ -168,22 +223,48 @@ def fit_cylinders(dynamics, joint_range, swept=None, joints=JOINT_NAMES) -> Cyli
         A = np.stack([np.ones(7), np.cos(qs[:, i]), np.sin(qs[:, i])], axis=1)
         coef, *_ = np.linalg.lstsq(A, L2[:, i], rcond=None)
         res = np.max(np.abs(A @ coef - L2[:, i]))
-        if res > 1e-9:
-            raise ValueError(f"cylinder {joints[i]}: L(q)^2 is not affine in (cos q, sin q) "
-                             f"(residual {res:.3g} m^2); the pin-linkage closed form does not apply")
-        c[:, i] = coef
-    return CylinderFit(c[0].copy(), c[1].copy(), c[2].copy(), L0.copy(), motor)
+        if res <= 1e-9:
+            c[:, i] = coef
+            continue
+        off = max(float(np.max(np.abs(np.delete(dynamics.dxdq_full(q)[i], i)))) for q in qs)
+        if off > 1e-9:
+            raise ValueError(f"cylinder {joints[i]}: x depends on other joints than its own (|dx/dq| up to "
+                             f"{off:.3g} m/rad off the diagonal); the laws with a per-joint x(q) cannot take it")
+        series[i], err = _series_fit(dynamics, i, lo, hi, n)
+        if err[0] > CHEB_TOLERANCE or err[1] > CHEB_SLOPE_TOLERANCE:
+            raise ValueError(f"cylinder {joints[i]}: x(q) is neither of the pin form (L^2 residual {res:.3g} m^2) "
+                             f"nor a Chebyshev series of degree <= {CHEB_MAX_DEGREE} within {CHEB_TOLERANCE} m and "
+                             f"{CHEB_SLOPE_TOLERANCE} m/rad (errors {err[0]:.3g} m, {err[1]:.3g} m/rad)")
+        kind[i] = SERIES
+    return CylinderFit(c[0].copy(), c[1].copy(), c[2].copy(), L0.copy(), kind, lo.copy(), hi.copy(), series)
+
+
+@njit(cache=True)
+def _chebyshev(coef, t):
+    """Clenshaw's sum of a Chebyshev series at t."""
+    b1 = 0.0
+    b2 = 0.0
+    for k in range(coef.shape[0] - 1, 0, -1):
+        b1, b2 = 2.0 * t * b1 - b2 + coef[k], b1
+    return t * b1 - b2 + coef[0]
 
 
 @njit(cache=True)
 def cylinder_kinematics(q, fit):
-    """x [m], x' = dx/dq [m/rad], x'' [m/rad^2] from L^2 = c0 + c1 cos q + c2 sin q (a motor: x = c0 + c1 q)."""
+    """x [m], x' = dx/dq [m/rad], x'' [m/rad^2] from L^2 = c0 + c1 cos q + c2 sin q (a motor: x = c0 + c1 q; a
+    cylinder through a linkage: its Chebyshev series, outside the joint range extrapolated)."""
     c0, c1, c2, L0 = fit.c0, fit.c1, fit.c2, fit.L0
     n = q.shape[0]
     x = np.empty(n)
     xp = np.empty(n)
     xpp = np.empty(n)
     for i in range(n):
+        if fit.linear[i] == SERIES:
+            t = (2.0 * q[i] - fit.lo[i] - fit.hi[i]) / (fit.hi[i] - fit.lo[i])
+            x[i] = _chebyshev(fit.series[i, 0], t)
+            xp[i] = _chebyshev(fit.series[i, 1], t)
+            xpp[i] = _chebyshev(fit.series[i, 2], t)
+            continue
         if fit.linear[i] > 0.0:
             x[i] = c0[i] + c1[i] * q[i]
             xp[i] = c1[i]
@@ -335,7 +416,7 @@ def _grid_maxima(chain, grid, payload):
     One compiled call instead of one Python call per grid point (the run's setup, under the GIL);
     the same operations as ArmDynamics.mass_matrix / gravity (Mc + ML m_L, Gc + GL m_L).
     """
-    n = chain.jbody.shape[0]
+    n = chain.indep.shape[0]
     Mmax = np.zeros(n)
     Gmax = np.zeros(n)
     q = np.empty(n)

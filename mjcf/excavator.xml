@@ -3,8 +3,9 @@
   bearing) after the Modelica OpenHydraulics library's Excavator example (docs/excavator.md gives every
   number's source). Four joints in series: the turret swings on the undercarriage, driven by a hydraulic
   motor through a gear; the boom, the arm and the bucket pitch, each driven by a single-rod hydraulic
-  cylinder between two pins. The bucket cylinder acts directly on the bucket (the library has a four-bar
-  linkage there; docs/excavator.md, "The one simplification").
+  cylinder between two pins, the bucket's through the library's four-bar linkage: a rocker hinged on the
+  arm and a link from its tip to the bucket, the loop closed by an <equality connect> (docs/excavator.md,
+  "The bucket linkage").
 
   Rigid-body numbers, the cylinders' viscous friction (tendon damping), the swing's viscous friction
   (joint damping), the swing gear and the rest pose only. The hydraulic numbers (areas, dead volumes, the
@@ -149,15 +150,15 @@
           <inertial pos="1.176 0 0.296" mass="700.5" fullinertia="130.4 2191 2110 0 -214 0"/>
           <geom name="arm_tail" class="link" size="0.16" fromto="-0.92 0 0.217 0 0 0"/>
           <geom name="arm_beam" class="link" size="0.15" fromto="0 0 0 3.654 0 0"/>
-          <!-- the post carrying the bucket cylinder's base pin -->
-          <geom name="bucket_cyl_post" class="visual" size="0.1 0.1 0.5" pos="1.14 0 0.48"/>
+          <!-- the post carrying the bucket cylinder's base pin (the library's arm1Link) -->
+          <geom name="bucket_cyl_post" class="visual" size="0.1 0.1 0.48" pos="0.49 0 0.48"/>
           <site name="arm_rod_pin" class="pin" pos="-0.92 0 0.217"/>
-          <site name="bucket_base_pin" class="pin" pos="1.14 0 0.96"/>
+          <site name="bucket_base_pin" class="pin" pos="0.49 0 0.96"/>
 
           <body name="bucket" pos="3.654 0 0">
-            <!-- the bucket cylinder's pin distance inside its stroke (2.30-3.20 m) with 10 mm to spare:
-                 120 degrees, where the library's four-bar turns 127 within the same margins -->
-            <joint name="bucket" type="hinge" axis="0 -1 0" range="-0.15 1.95"/>
+            <!-- the bucket cylinder's length inside its stroke (2.30-3.20 m) with 10 mm to spare, through
+                 the four-bar: 127 degrees -->
+            <joint name="bucket" type="hinge" axis="0 -1 0" range="-0.109 2.113"/>
             <!-- the library's bBucket -->
             <inertial pos="0.5 0 -0.6" mass="50" fullinertia="0.1304 2.191 2.11 0 -0.214 0"/>
             <!-- bucket.stl: two side plates 1.134 m apart and the shell from the teeth round the back to
@@ -173,7 +174,7 @@
             <geom name="bucket_plate6" class="link" type="box" size="0.0488 0.547 0.010" pos="0.4235 0 0.1851" xyaxes="-0.9947 0 0.1025 0 1 0"/>
             <geom name="bucket_plate7" class="link" type="box" size="0.1880 0.547 0.010" pos="0.1880 0 0.1900" xyaxes="-1 0 0 0 1 0"/>
             <geom name="bucket_lug" class="visual" size="0.3 0.1 0.08" pos="0.3 0 0.2"/>
-            <site name="bucket_rod_pin" class="pin" pos="0.52 0 0.07"/>
+            <site name="bucket_link_pin" class="pin" pos="0.52 0 0.07"/>
             <site name="tip" pos="-0.075 0 -1.368" size="0.05"/>
             <!-- Payload: a point mass at the centroid of the bucket's side profile (a bucket of soil); its
                  mass is set at run time, zero in the file. -->
@@ -183,10 +184,47 @@
                     material="soil"/>
             </body>
           </body>
+
+          <!-- The bucket's four-bar (the library's jointRRR1): the rocker on the arm's pin (arm2Link,
+               (2.97, 0.13)) and the link from the rocker's tip to the bucket's pin, the bucket cylinder's
+               rod on the rocker's tip. Their lengths are the library's rods, |(0.62, 0.36)| = 0.717 m
+               and |(-0.67, 0.07)| = 0.674 m; drawn here at home (bucket 0.8 rad), where both hinges read 0.
+               The library's rods are massless; MuJoCo needs a mass on a moving body, so each is a light
+               10 kg bar, 0.1 m thick (the controllers' model includes them, docs/excavator.md). -->
+          <body name="rocker" pos="2.97 0 0.13">
+            <joint name="rocker" type="hinge" axis="0 -1 0"/>
+            <inertial pos="0.198 0 0.299" mass="10" fullinertia="0.3015 0.4283 0.1393 0 -0.1914 0"/>
+            <geom name="rocker" class="link" size="0.06" fromto="0 0 0 0.3959 0 0.5977"/>
+            <site name="bucket_rod_pin" class="pin" pos="0.3959 0 0.5977"/>
+            <body name="link" pos="0.3959 0 0.5977">
+              <joint name="link" type="hinge" axis="0 -1 0"/>
+              <inertial pos="0.300 0 -0.153" mass="10" fullinertia="0.0879 0.3782 0.3028 0 0.1479 0"/>
+              <geom name="link" class="link" size="0.05" fromto="0 0 0 0.6002 0 -0.3059"/>
+              <site name="link_end" class="pin" pos="0.6002 0 -0.3059"/>
+            </body>
+          </body>
         </body>
       </body>
     </body>
   </worldbody>
+
+  <!-- The loop: the link's end on the bucket's pin (the library's bucketLink, (0.52, 0.07) in the bucket
+       frame). MuJoCo's constraints are soft; this one is as stiff as the step allows: a time constant of
+       two plant steps (MuJoCo raises it to two steps of a larger one) and an impedance of 0.999-0.9999.
+       With closed valves and 1.5 t in the bucket the joints then move by 2e-8 rad in 2 s, and the
+       frictionless closed-valve spring loses 0.13 J in 3 s to the constraint's damping, 0.5 % of its
+       largest kinetic energy (MuJoCo's defaults, 20 ms and 0.9-0.95: the pin opens 3.2 mm, the bucket
+       sags 6.1 mrad, and the spring loses 35 J, more than its kinetic energy; docs/excavator.md). -->
+  <equality>
+    <connect name="bucket_linkage" site1="link_end" site2="bucket_link_pin" solref="0.00025 1"
+             solimp="0.999 0.9999 0.001"/>
+  </equality>
+
+  <!-- The bucket cylinder's pins are on the arm and the rocker: the joint it moves is the bucket's, through
+       the linkage (docs/machines.md). -->
+  <custom>
+    <text name="joint:bucket_cyl" data="bucket"/>
+  </custom>
 
   <!-- Each cylinder is a two-force member between its pins: a spatial tendon whose length is the pin
        distance L(q). Tendon range = the cylinder's stroke ends (end stops): 10 mm beyond the length
@@ -205,7 +243,7 @@
       <site site="arm_base_pin"/>
       <site site="arm_rod_pin"/>
     </spatial>
-    <spatial name="bucket_cyl" class="cylinder" range="2.3018 3.1992" width="0.06">
+    <spatial name="bucket_cyl" class="cylinder" range="2.3000 3.2000" width="0.06">
       <site site="bucket_base_pin"/>
       <site site="bucket_rod_pin"/>
     </spatial>
@@ -223,7 +261,7 @@
        vertically (boom + arm = -pi/2), the bucket near mid-stroke (its cylinder 64% out), the teeth 0.65 m
        above the ground (docs/excavator.md section 9). -->
   <keyframe>
-    <key name="home" qpos="0 0.3 -1.87 0.8"/>
+    <key name="home" qpos="0 0.3 -1.87 0.8 0 0"/>
   </keyframe>
 
   <sensor>

@@ -29,6 +29,7 @@ from numba import njit
 
 from hydroarc_mj.arm.hydraulics import CylinderParam
 from hydroarc_mj.arm.linalg import det_adj_poly, solve
+from hydroarc_mj.arm.loops import dyad_angles, find_loops, home_qpos, loop_from_model, loop_projection, reduce_terms
 from hydroarc_mj.arm.model import ModelIds, packed_params
 from hydroarc_mj.arm.params import ArmParams, default_params
 
@@ -55,6 +56,15 @@ class Chain(NamedTuple):
     payload: int           # index of the payload body
     motor_joint: np.ndarray  # (ncyl,) the joint a motor drives, -1 for a cylinder
     gear: np.ndarray         # (ncyl,) a motor's gear (its x is gear * q), 0 for a cylinder
+    # A closed chain (hydroarc_mj.arm.loops): the joints above are the tree's, the machine's first (indep), then
+    # each loop's dyad; a serial chain has no loop and indep = 0..n-1.
+    indep: np.ndarray        # (n,) the tree joint of each machine joint
+    dyad: np.ndarray         # (nl, 2) tree joints of each loop's rocker and link
+    loop_body: np.ndarray    # (nl, 2) bodies of each connect's points: on the link, on the driven body
+    loop_pos: np.ndarray     # (nl, 2, 3) those points in their bodies' frames
+    dyad_home: np.ndarray    # (nl, 2) the dyad's angles at home (where its loop solution turns from)
+    dyad_sign: np.ndarray    # (nl,) the branch: the side of the line pivot-pin the link's hinge is on
+    loop_len: np.ndarray     # (nl, 2) in-plane lengths: rocker pivot to link hinge, link hinge to its point
 
 
 def _quat2mat(q):
@@ -63,18 +73,9 @@ def _quat2mat(q):
     return out.reshape(3, 3)
 
 
-def chain_bodies(m: mujoco.MjModel, ids: ModelIds) -> list[int]:
-    """The bodies the machine's joints move, in the model's order (a tree: each body's parent is the
-    world or an earlier one). A body moved by any other joint, or a loop-closing equality, is refused."""
-    joints = set(ids.joints.tolist())
-    other = [j for j in range(m.njnt) if j not in joints]
-    if other:
-        names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in other]
-        raise ValueError(f"the analytic model takes a serial chain of the machine's actuated joints; joint(s) "
-                         f"{names} are driven by no hydraulic actuator (a closed chain or a passive joint)")
-    if m.neq:
-        raise ValueError("the analytic model takes a serial chain; this machine has equality constraints "
-                         "(a closed chain)")
+def chain_bodies(m: mujoco.MjModel) -> list[int]:
+    """The bodies the machine's joints (and its loops' dyads) move, in the model's order (a tree: each body's
+    parent is the world or an earlier one)."""
     return [b for b in range(1, m.nbody) if _moved(m, b)]
 
 
@@ -86,15 +87,27 @@ def _moved(m: mujoco.MjModel, b: int) -> bool:
     return False
 
 
+def tree_joints(m: mujoco.MjModel, ids: ModelIds | None = None, loops: list | None = None) -> list[int]:
+    """The model ids of the chain's joints, in its order: the machine's, then each loop's rocker and link."""
+    ids = ModelIds(m) if ids is None else ids
+    loops = find_loops(m, ids.joints, home_qpos(m)) if loops is None else loops
+    return [int(j) for j in ids.joints] + [int(j) for rocker, link, _, _ in loops for j in (rocker, link)]
+
+
 def chain_from_model(m: mujoco.MjModel) -> Chain:
     """Read a machine's kinematic and inertial description from a model compiled by ``build_model``: its
     bodies, joints and actuators found by :class:`ModelIds` (no name but the payload's is assumed)."""
     ids = ModelIds(m)
-    bids = chain_bodies(m, ids)
+    home = home_qpos(m)
+    found = find_loops(m, ids.joints, home)
+    tree = tree_joints(m, ids, found)
+    bids = chain_bodies(m)
     if ids.payload not in bids:
         raise ValueError("the payload body must be moved by the machine's joints")
     index = {b: k for k, b in enumerate(bids)}
-    nb, nj = len(bids), len(ids.joints)
+    tree_joint = {int(j): k for k, j in enumerate(tree)}
+    loops = [loop_from_model(m, lp, index, tree_joint, home) for lp in found]
+    nb, nj = len(bids), len(tree)
     parent = np.array([index.get(m.body_parentid[b], -1) for b in bids])
     pos = np.array([m.body_pos[b] for b in bids])
     rot = np.array([_quat2mat(m.body_quat[b]) for b in bids])
@@ -102,9 +115,9 @@ def chain_from_model(m: mujoco.MjModel) -> Chain:
     com = np.array([m.body_ipos[b] for b in bids])
     inertia = np.array([_quat2mat(m.body_iquat[b]) @ np.diag(m.body_inertia[b]) @ _quat2mat(m.body_iquat[b]).T
                         for b in bids])
-    jbody = np.array([index[m.jnt_bodyid[j]] for j in ids.joints])
-    jaxis = np.array([m.jnt_axis[j] for j in ids.joints])
-    jpos = np.array([m.jnt_pos[j] for j in ids.joints])
+    jbody = np.array([index[m.jnt_bodyid[j]] for j in tree])
+    jaxis = np.array([m.jnt_axis[j] for j in tree])
+    jpos = np.array([m.jnt_pos[j] for j in tree])
     affects = np.zeros((nj, nb))
     for j in range(nj):
         for b in range(nb):
@@ -137,7 +150,20 @@ def chain_from_model(m: mujoco.MjModel) -> Chain:
     motor_joint = np.where(ids.motor, np.arange(nc), -1).astype(np.int64)
     gear = np.where(ids.motor, ids.gear, 0.0)
     return Chain(parent, pos, rot, mass, com, inertia, jbody, jaxis, jpos, affects, pin_body,
-                 pin_pos, L0, np.array(m.opt.gravity), index[ids.payload], motor_joint, gear)
+                 pin_pos, L0, np.array(m.opt.gravity), index[ids.payload], motor_joint, gear,
+                 **loop_fields(len(ids.joints), loops))
+
+
+def loop_fields(n: int, loops=()) -> dict:
+    """The Chain fields of a machine's loops (hydroarc_mj.arm.loops.Loop; none: a serial chain of its n joints)."""
+    nl = len(loops)
+    return dict(indep=np.arange(n, dtype=np.int64),
+                dyad=np.array([lp.joints for lp in loops], dtype=np.int64).reshape(nl, 2),
+                loop_body=np.array([lp.bodies for lp in loops], dtype=np.int64).reshape(nl, 2),
+                loop_pos=np.array([lp.points for lp in loops], dtype=float).reshape(nl, 2, 3),
+                dyad_home=np.array([lp.home for lp in loops], dtype=float).reshape(nl, 2),
+                dyad_sign=np.array([lp.sign for lp in loops], dtype=float).reshape(nl),
+                loop_len=np.array([lp.lengths for lp in loops], dtype=float).reshape(nl, 2))
 
 
 # ----------------------------------------------------------------------------- small linear algebra
@@ -208,7 +234,8 @@ def _apply_hinge(chain, angle, b, j, R, p, w, o):
 
 @njit(cache=True)
 def kinematics(chain, q):
-    """World rotations R (nb,3,3), origins p (nb,3), joint axes w (nj,3) and anchors o (nj,3)."""
+    """World rotations R (nb,3,3), origins p (nb,3), joint axes w (nj,3) and anchors o (nj,3) of the tree at the
+    machine's joint angles q (a closed chain's dyads at the angles that close its loops)."""
     nb = chain.parent.shape[0]
     nj = chain.jbody.shape[0]
     dt = q.dtype
@@ -216,8 +243,55 @@ def kinematics(chain, q):
     p = np.zeros((nb, 3), dtype=dt)
     w = np.zeros((nj, 3), dtype=dt)
     o = np.zeros((nj, 3), dtype=dt)
+    if chain.dyad.shape[0] > 0:
+        q = tree_angles(chain, q)
     _forward_kinematics(chain, q, R, p, w, o)
     return R, p, w, o
+
+
+@njit(cache=True)
+def tree_angles(chain, q):
+    """Every tree joint's angle at the machine's joint angles q: q itself, then each loop's dyad at the angles
+    that close it (hydroarc_mj.arm.loops.dyad_angles, on the branch of the home pose)."""
+    nb = chain.parent.shape[0]
+    nj = chain.jbody.shape[0]
+    dt = q.dtype
+    qt = np.empty(nj, dtype=dt)
+    for i in range(chain.indep.shape[0]):
+        qt[chain.indep[i]] = q[i]
+    for lp in range(chain.dyad.shape[0]):
+        qt[chain.dyad[lp, 0]] = chain.dyad_home[lp, 0]
+        qt[chain.dyad[lp, 1]] = chain.dyad_home[lp, 1]
+    R = np.empty((nb, 3, 3), dtype=dt)
+    p = np.empty((nb, 3), dtype=dt)
+    w = np.zeros((nj, 3), dtype=dt)
+    o = np.zeros((nj, 3), dtype=dt)
+    _forward_kinematics(chain, qt, R, p, w, o)
+    dyad_angles(chain, R, p, w, o, qt)
+    return qt
+
+
+@njit(cache=True)
+def tree_projection(chain, q):
+    """S = dq_tree/dq (nt, n) at the machine's joint angles q: the tree's joint velocities are S qd."""
+    R, p, w, o = kinematics(chain, q)
+    return loop_projection(chain, R, p, w, o)[0]
+
+
+@njit(cache=True)
+def closed_chain_terms(chain, q):
+    """:func:`configuration_terms` of a closed chain: the tree's terms at :func:`tree_angles`, in the machine's
+    joint coordinates (hydroarc_mj.arm.loops.reduce_terms)."""
+    qt = tree_angles(chain, q)
+    R, p, w, o, Mc, ML, Gc, GL, dMc, dML = _model_terms(chain, qt, True)
+    nc = chain.L0.shape[0]
+    nj = chain.jbody.shape[0]
+    x = np.empty(nc, dtype=q.dtype)
+    dx = np.empty((nc, nj), dtype=q.dtype)
+    _cylinder_terms(chain, qt, R, p, w, o, x, dx)
+    S, dS = loop_projection(chain, R, p, w, o)
+    Mc, ML, Gc, GL, dx, dMc, dML = reduce_terms(S, dS, Mc, ML, Gc, GL, dx, dMc, dML)
+    return Mc, ML, Gc, GL, x, dx, dMc, dML
 
 
 # ----------------------------------------------------------------------------- rigid-body terms
@@ -405,6 +479,9 @@ def _model_terms(chain, q, derivatives):
 def mass_gravity_terms(chain, q):
     """(Mc, ML, Gc, GL): M(q) = Mc + ML m_L (eq. 2) and G(q) = Gc + GL m_L from one kinematics pass
     (what :func:`mass_matrix_terms` and :func:`gravity_terms` return: one compiled body for both)."""
+    if chain.dyad.shape[0] > 0:
+        Mc, ML, Gc, GL, _, _, _, _ = closed_chain_terms(chain, q)
+        return Mc, ML, Gc, GL
     _, _, _, _, Mc, ML, Gc, GL, _, _ = _model_terms(chain, q, False)
     return Mc, ML, Gc, GL
 
@@ -419,6 +496,9 @@ def mass_matrix_terms(chain, q):
 @njit(cache=True)
 def mass_matrix_derivatives(chain, q):
     """(dMc, dML), each (nj, nj, nj) with dM[k] = dM/dq_k, in closed form."""
+    if chain.dyad.shape[0] > 0:
+        _, _, _, _, _, _, dMc, dML = closed_chain_terms(chain, q)
+        return dMc, dML
     _, _, _, _, _, _, _, _, dMc, dML = _model_terms(chain, q, True)
     return dMc, dML
 
@@ -453,7 +533,10 @@ def gravity_terms(chain, q):
 
 @njit(cache=True)
 def cylinder_geometry(chain, q):
-    """(x, dxdq): cylinder displacements x = L(q) - L0 [m] and the diagonal of dx/dq [m/rad]."""
+    """(x, dxdq): cylinder displacements x = L(q) - L0 [m] and dx/dq (ncyl, n) [m/rad]."""
+    if chain.dyad.shape[0] > 0:
+        _, _, _, _, x, dx, _, _ = closed_chain_terms(chain, q)
+        return x, dx
     R, p, w, o = kinematics(chain, q)
     nc = chain.L0.shape[0]
     nj = chain.jbody.shape[0]
@@ -487,6 +570,8 @@ def rigid_body_terms_dm(chain, q, qd):
 def configuration_terms(chain, q):
     """The terms of :func:`rigid_body_terms_dm` that depend on q alone, from one kinematics pass: (Mc, ML, Gc,
     GL, x, dxdq, dMc, dML). C(q, qd) is ``christoffel_matrix(dM, qd)`` of them, for any qd."""
+    if chain.dyad.shape[0] > 0:
+        return closed_chain_terms(chain, q)
     R, p, w, o, Mc, ML, Gc, GL, dMc, dML = _model_terms(chain, q, True)
     nc = chain.L0.shape[0]
     nj = chain.jbody.shape[0]
@@ -506,6 +591,21 @@ class ArmDynamics:
     def __init__(self, m: mujoco.MjModel, params: ArmParams | None = None):
         self.params = default_params() if params is None else params
         self.chain = chain_from_model(m)
+        self.tree_joints = tree_joints(m)   # model ids of the chain's joints (a closed chain's dyads after q's)
+
+    @property
+    def closed(self) -> bool:
+        """The machine has loops (its dyads' angles follow from q)."""
+        return self.chain.dyad.shape[0] > 0
+
+    def tree_state(self, q, qd=None):
+        """(angles, velocities) of every joint of :attr:`tree_joints` at the machine's q, qd (velocities None
+        without qd): a closed chain's dyads where they close its loops."""
+        q = self._q(q)
+        if not self.closed:
+            return q.copy(), None if qd is None else self._q(qd).copy()
+        qt = tree_angles(self.chain, q)
+        return qt, None if qd is None else tree_projection(self.chain, q) @ self._q(qd)
 
     @staticmethod
     def _q(q):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import mujoco
@@ -10,6 +11,7 @@ import numpy as np
 from hydroarc_mj.arm import callbacks
 from hydroarc_mj.arm.assets import ARM_XML, DEFAULT_TIMESTEP, HOME_POSE, MAX_TIMESTEP, MJCF_DIR, SCENE_XML
 from hydroarc_mj.arm.hydraulics import N_BASE_ACT, N_CYLINDER_PARAMS, CylinderParam, pack_params, spool_order
+from hydroarc_mj.arm.loops import close_loops, find_loops, home_qpos
 from hydroarc_mj.arm.params import JOINT_NAMES, ArmParams, default_params
 
 #: the plant integrators a scenario can name: MuJoCo's Euler (the pressures a semi-implicit Euler step with
@@ -56,18 +58,43 @@ def _path_joints(m: mujoco.MjModel, a: int, b: int) -> list[int]:
     return [j for j in range(m.njnt) if m.jnt_bodyid[j] in bodies]
 
 
+#: prefix of the MJCF text element ``<custom><text name="joint:<actuator>" data="<joint>"/></custom>`` that names
+#: the joint a cylinder moves where its pins are not on the two bodies of one joint (a cylinder driving a joint
+#: through a closed chain: the bucket's four-bar linkage)
+JOINT_TEXT_PREFIX = "joint:"
+
+
+def named_joint(m: mujoco.MjModel, actuator: str) -> int | None:
+    """The joint the MJCF's text ``joint:<actuator>`` names (None where it has none; ValueError naming the text
+    if the joint does not exist)."""
+    tid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXT, JOINT_TEXT_PREFIX + actuator)
+    if tid < 0:
+        return None
+    adr, size = m.text_adr[tid], m.text_size[tid]
+    joint = bytes(m.text_data[adr:adr + size]).split(b"\0")[0].decode()
+    j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)
+    if j < 0:
+        raise ValueError(f"cylinder {actuator!r}: <text name=\"{JOINT_TEXT_PREFIX}{actuator}\"> names joint "
+                         f"{joint!r}, which the MJCF does not have")
+    return j
+
+
 def cylinder_joint(m: mujoco.MjModel, tendon: int, name: str = "") -> int:
-    """The joint a cylinder drives: the one joint between the bodies of its two pins (ValueError if none
-    or several)."""
+    """The joint a cylinder drives: the one the MJCF's text ``joint:<name>`` names (:func:`named_joint`), else
+    the one joint between the bodies of its two pins (ValueError if none or several)."""
     adr, num = m.tendon_adr[tendon], m.tendon_num[tendon]
     if num != 2 or any(m.wrap_type[adr + w] != int(mujoco.mjtWrap.mjWRAP_SITE) for w in range(2)):
         raise ValueError(f"cylinder {name!r}: its tendon must be a spatial tendon between two sites (its pins)")
+    named = named_joint(m, name)
+    if named is not None:
+        return named
     bodies = [int(m.site_bodyid[m.wrap_objid[adr + w]]) for w in range(2)]
     joints = _path_joints(m, *bodies)
     if len(joints) != 1:
         found = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joints]
         raise ValueError(f"cylinder {name!r}: its pins must be on two bodies with exactly one joint between them "
-                         f"(the joint it drives); found {found or 'none'}")
+                         f"(the joint it drives), or the MJCF must name that joint (<text name="
+                         f"\"{JOINT_TEXT_PREFIX}{name}\" data=\"<joint>\"/>); found {found or 'none'}")
     return joints[0]
 
 
@@ -86,6 +113,7 @@ class ModelIds:
         n = lambda t, s: mujoco.mj_name2id(m, t, s)
         J, A, B, S, SE = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_ACTUATOR, mujoco.mjtObj.mjOBJ_BODY,
                           mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_SENSOR)
+        self.model = m
         self.actuators = hydraulic_actuators(m)
         if self.actuators.size == 0:
             raise ValueError("the MJCF has no hydraulic actuator (a `general` of class \"cylinder\" on a spatial "
@@ -136,6 +164,21 @@ class ModelIds:
     def n(self) -> int:
         return len(self.joints)
 
+    @functools.cached_property
+    def loops(self) -> list:
+        """The machine's closed loops (hydroarc_mj.arm.loops.find_loops; empty for a serial chain)."""
+        return find_loops(self.model, self.joints, home_qpos(self.model)) if self.model.neq else []
+
+
+def set_pose(m: mujoco.MjModel, d: mujoco.MjData, ids: ModelIds, q) -> None:
+    """Put the machine's joint angles q in d.qpos (a closed chain's dyads where they close its loops) and do
+    the kinematics."""
+    d.qpos[ids.qpos] = q
+    if ids.loops:
+        close_loops(m, d, ids.loops, home_qpos(m))
+    else:
+        mujoco.mj_kinematics(m, d)
+
 
 def add_sensors(spec: mujoco.MjSpec) -> ModelIds:
     """Add the sensors hydroarc reads that the spec lacks: ``q_<joint>``, ``qd_<joint>`` (joint position and
@@ -173,8 +216,7 @@ def tendon_lengths(m: mujoco.MjModel, ids: ModelIds, q) -> np.ndarray:
     """The actuators' lengths at joint angles q (kinematics only): a cylinder's pin distance [m], a motor's
     shaft angle gear * q [rad]."""
     d = mujoco.MjData(m)
-    d.qpos[ids.qpos] = q
-    mujoco.mj_kinematics(m, d)
+    set_pose(m, d, ids, q)
     mujoco.mj_comPos(m, d)
     mujoco.mj_tendon(m, d)
     out = np.where(ids.motor, 0.0, d.ten_length[np.maximum(ids.tendons, 0)])

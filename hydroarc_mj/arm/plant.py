@@ -172,7 +172,8 @@ class HydraulicArm:
                                  f"[{lo[j]}, {hi[j]}]")
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        d.qpos[self.ids.qpos] = q
+        tree = self.dynamics.tree_joints
+        d.qpos[m.jnt_qposadr[tree]] = self.dynamics.tree_state(q)[0]   # a closed chain's dyads closing its loops
         force = self.dynamics.gravity(q, self._payload) / self.dynamics.dxdq(q)
         hP1, hP2 = holding_pressures(force, self.params)
         P1 = hP1 if P1 is None else np.broadcast_to(np.asarray(P1, dtype=float), (n,))
@@ -184,7 +185,7 @@ class HydraulicArm:
             if qd.shape != (n,) or not np.all(np.isfinite(qd)):
                 raise ValueError(f"reset velocities qd must be {n} finite values (rad/s: "
                                  f"{', '.join(self.joint_names)}); got {qd!r}")
-            d.qvel[self.ids.dof] = qd
+            d.qvel[m.jnt_dofadr[tree]] = self.dynamics.tree_state(q, qd)[1]
         mujoco.mj_forward(m, d)
 
     def step(self, u, n: int = 1) -> None:

@@ -91,7 +91,7 @@ class NominalModel:
     hydraulics: NominalHydraulics
     joint_range: np.ndarray  # (n, 2) [rad]
     joint_names: tuple[str, ...] = ()
-    closed_chain: bool = False   # the machine has loop-closing equality constraints
+    closed_chain: bool = False   # the machine has loops the analytic model cannot take (hydroarc_mj.arm.loops)
     bounds: ControlBounds = ControlBounds()
     machine: str = "arm"         # the machine (Machine.label(): a shipped machine's name or its MJCF's path)
 
@@ -100,17 +100,18 @@ class NominalModel:
         return len(self.joint_range)
 
     def require_serial_chain(self, controller: str) -> None:
-        """ValueError naming the controller if the machine is not a serial chain of its joints (the
-        analytic model the law is built on describes serial chains only)."""
+        """ValueError naming the controller if the machine has no analytic model (a closed chain of a kind
+        hydroarc_mj.arm.loops does not take)."""
         if self.closed_chain:
-            raise ValueError(f"controller {controller!r} needs the analytic model of a serial chain; this machine "
-                             f"has a closed chain (an <equality connect>), which it cannot take")
+            raise ValueError(f"controller {controller!r} needs the machine's analytic model; this machine has a "
+                             f"closed chain the model cannot take (it takes a serial chain and four-bar-like loops: "
+                             f"docs/machines.md, 'Closed chains')")
 
     @classmethod
     def from_params(cls, params: ArmParams | None = None, machine: str | Machine | None = None) -> NominalModel:
         """The nominal model of a machine (default: the paper arm) for a parameter set (default: its
-        hydraulics file), payload left unknown. A machine that is not a serial chain of its joints gets
-        no analytic model (``dynamics`` None, ``closed_chain`` True)."""
+        hydraulics file), payload left unknown. A machine whose loops the analytic model cannot take gets
+        none (``dynamics`` None, ``closed_chain`` True)."""
         machine = load_machine(machine)
         params = machine.params() if params is None else params
         m = machine.build(params, payload=0.0)

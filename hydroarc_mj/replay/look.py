@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from hydroarc_mj.arm.machine import Machine, load_machine
-from hydroarc_mj.arm.model import ModelIds, payload_geoms
+from hydroarc_mj.arm.model import ModelIds, payload_geoms, set_pose
 from hydroarc_mj.run.cases import PAPER_MACHINE, get_case, machine_cases
 from hydroarc_mj.run.motion import Q_GOAL, Q_START
 
@@ -119,7 +119,7 @@ def render_views(width: int, height: int, payload: float = 0.0, camera: str | No
             if q.shape != (ids.n,):
                 raise ValueError(f"pose {pose!r}: {machine.name} has {ids.n} joints {list(ids.joint_names)}; "
                                  f"got {q.shape[0] if q.ndim == 1 else q.shape} angles")
-            d.qpos[ids.qpos] = q
+            set_pose(m, d, ids, q)
             mujoco.mj_forward(m, d)
             for layer in LAYERS:
                 renderer.update_scene(d, camera=cam, scene_option=_options(layer))

@@ -30,6 +30,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from hydroarc_mj.arm.loops import close_loops, home_qpos
 from hydroarc_mj.arm.machine import load_machine
 from hydroarc_mj.arm.model import ModelIds, payload_geoms
 from hydroarc_mj.arm.params import ArmParams
@@ -263,6 +264,14 @@ def _qpos_adr(model: mujoco.MjModel, joints=None) -> np.ndarray:
     return np.array(adr, dtype=np.int64)
 
 
+def _posing(model: mujoco.MjModel):
+    """d -> the kinematics of d.qpos: a closed chain's dyads first set where they close its loops."""
+    if not model.neq:
+        return lambda d: mujoco.mj_kinematics(model, d)
+    loops, home = ModelIds(model, sensors=False).loops, home_qpos(model)
+    return lambda d: close_loops(model, d, loops, home)
+
+
 def _check_q(q, n: int) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.ndim != 2 or q.shape[1] != n:
@@ -284,9 +293,10 @@ def replay_kinematics(model: mujoco.MjModel, q: np.ndarray, qpos_adr=None, joint
     gquat = np.empty((T, model.ngeom, 4))
     spos = np.empty((T, model.nsite, 3))
     quat = np.empty(4)
+    pose = _posing(model)
     for k in range(T):
         d.qpos[qpos_adr] = q[k]
-        mujoco.mj_kinematics(model, d)
+        pose(d)
         gpos[k] = d.geom_xpos
         for g in range(model.ngeom):
             mujoco.mju_mat2Quat(quat, d.geom_xmat[g])
@@ -320,9 +330,10 @@ def _path(model: mujoco.MjModel, q: np.ndarray, joints, point) -> np.ndarray:
     q = _check_q(q, len(qpos_adr))
     d = mujoco.MjData(model)
     out = np.empty((len(q), 3))
+    pose = _posing(model)
     for k in range(len(q)):
         d.qpos[qpos_adr] = q[k]
-        mujoco.mj_kinematics(model, d)
+        pose(d)
         out[k] = point(d)
     return out
 

@@ -36,6 +36,7 @@ from hydroarc_mj.arm.assets import HOME_KEY
 from hydroarc_mj.arm.dynamics import ArmDynamics
 from hydroarc_mj.arm.hydraulics import chamber_volumes
 from hydroarc_mj.arm.hydraulics_file import hydraulics_file
+from hydroarc_mj.arm.loops import find_loops, home_qpos, mujoco_projection
 from hydroarc_mj.arm.machine import load_machine
 from hydroarc_mj.arm.model import ModelIds, build_model, retracted_lengths, set_payload, tendon_lengths
 from hydroarc_mj.arm.params import ArmParams
@@ -76,22 +77,31 @@ class MachineReport:
 
 
 def _model_error(m, ids, dyn: ArmDynamics, home: np.ndarray) -> float:
-    """Largest relative difference between the analytic M, G and MuJoCo's at home and the range corners."""
+    """Largest relative difference between the analytic M, G and MuJoCo's at home and the range corners (a
+    closed chain's MuJoCo M and G projected onto the machine's joints by S from MuJoCo's own Jacobians of its
+    connects, at the analytic model's loop solution; a loop left open there counts as its gap over 1 m)."""
     lo, hi = m.jnt_range[ids.joints].T
     poses = [home] + [np.array(c) for c in itertools.product(*zip(lo, hi))]
     worst = 0.0
     d = mujoco.MjData(m)
     M = np.zeros((m.nv, m.nv))
+    tree = dyn.tree_joints
+    loops = find_loops(m, ids.joints, home_qpos(m))
+    dof = m.jnt_dofadr[tree]
     with callbacks.suspended():   # the rigid body alone: no actuator force
         for payload in (0.0, CHECK_PAYLOAD):
             set_payload(m, payload)
             for q in poses:
                 mujoco.mj_resetData(m, d)
-                d.qpos[ids.qpos] = q
+                d.qpos[m.jnt_qposadr[tree]] = dyn.tree_state(q)[0]
                 mujoco.mj_forward(m, d)
                 mujoco.mj_fullM(m, d, M)
-                Mj = M[np.ix_(ids.dof, ids.dof)]
-                G = d.qfrc_bias[ids.dof]
+                S = mujoco_projection(m, d, loops, tree)
+                Mj = S.T @ M[np.ix_(dof, dof)] @ S
+                G = S.T @ d.qfrc_bias[dof]
+                for _, _, (b0, x0), (b1, x1) in loops:
+                    gap = (d.xpos[b0] + d.xmat[b0].reshape(3, 3) @ x0) - (d.xpos[b1] + d.xmat[b1].reshape(3, 3) @ x1)
+                    worst = max(worst, float(np.linalg.norm(gap)))
                 worst = max(worst, np.max(np.abs(dyn.mass_matrix(q, payload) - Mj)) / np.max(np.abs(Mj)),
                             np.max(np.abs(dyn.gravity(q, payload) - G)) / max(np.max(np.abs(G)), 1.0))
     set_payload(m, 0.0)

@@ -1,5 +1,6 @@
-"""The excavator (mjcf/excavator.xml, a swing motor and three cylinders) checked as the paper arm is: the
-analytic model against MuJoCo's own algorithms, the pressure equations on logged plant data (the motor's
+"""The excavator (mjcf/excavator.xml, a swing motor and three cylinders, the bucket's through a four-bar)
+checked as the paper arm is: the bucket linkage's loop closed, the analytic model against MuJoCo's own
+algorithms (projected through the linkage), the pressure equations on logged plant data (the motor's
 fixed volumes included), holding with closed valves, the energy of the closed-valve hydraulic spring, and
 the convergence of an open-loop run with the plant step."""
 
@@ -12,11 +13,13 @@ from pressure_equations import pressure_rates  # tests/ is on sys.path
 
 from hydroarc_mj.arm import callbacks
 from hydroarc_mj.arm.dynamics import ArmDynamics
+from hydroarc_mj.arm.loops import mujoco_projection
 from hydroarc_mj.arm.machine import load_machine
-from hydroarc_mj.arm.model import ModelIds, set_payload
+from hydroarc_mj.arm.model import ModelIds, set_payload, set_pose
 from hydroarc_mj.arm.plant import HydraulicArm
 
 RTOL = 1e-9
+RTOL_FD = 1e-8   # against MuJoCo's dS/dt qd by central differences (measured 1.5e-12)
 PAYLOAD = 1500.0   # [kg] the excavator scenarios' bucket of soil
 
 
@@ -36,14 +39,17 @@ def frictionless(params):
     return params.replace(coulomb_friction=[0.0] * n, viscous_friction=[0.0] * n)
 
 
-def _forward(m, ids, q, qd=None):
+def _forward(m, ids, q, qd=None, tree=None):
+    """MuJoCo at the machine's q, qd: the bucket's four-bar closed by MuJoCo's own kinematics (set_pose), the
+    tree's velocities S qd with S from MuJoCo's Jacobians of the loop (mujoco_projection); returns (d, S)."""
     d = mujoco.MjData(m)
-    d.qpos[ids.qpos] = q
+    set_pose(m, d, ids, q)
+    S = mujoco_projection(m, d, ids.loops, tree)
     if qd is not None:
-        d.qvel[ids.dof] = qd
+        d.qvel[m.jnt_dofadr[tree]] = S @ qd
     with callbacks.suspended():   # the rigid body alone
         mujoco.mj_forward(m, d)
-    return d
+    return d, S
 
 
 def test_the_excavator_is_a_swing_motor_and_three_cylinders(machine, params):
@@ -54,30 +60,80 @@ def test_the_excavator_is_a_swing_motor_and_three_cylinders(machine, params):
     assert params.A1[0] == params.A2[0] > 0
 
 
+def test_the_bucket_linkage_closes_over_the_range(machine):
+    """The analytic model's loop solution (dynamics.tree_angles, in numba) against MuJoCo's kinematics closed by
+    the same closed form in numpy (model.set_pose): the same dyad angles, and the link's end on the bucket's pin
+    (measured: 1e-15 m, 1e-15 rad) over the bucket's whole range, the other joints random."""
+    m = machine.build(machine.params())
+    ids = ModelIds(m)
+    dyn = ArmDynamics(m)
+    tree = dyn.tree_joints
+    assert dyn.closed and [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in tree[4:]] == ["rocker", "link"]
+    rng = np.random.default_rng(3)
+    lo, hi = m.jnt_range[ids.joints].T
+    end, pin = m.site("link_end").id, m.site("bucket_link_pin").id
+    d = mujoco.MjData(m)
+    for qb in np.linspace(lo[3], hi[3], 41):
+        q = np.r_[rng.uniform(lo[:3], hi[:3]), qb]
+        set_pose(m, d, ids, q)
+        assert np.max(np.abs(d.qpos[m.jnt_qposadr[tree]] - dyn.tree_state(q)[0])) < 1e-12
+        assert np.linalg.norm(d.site_xpos[end] - d.site_xpos[pin]) < 1e-12
+    # the linkage turns: the rocker by 1.4 rad over the bucket's range
+    ends = [dyn.tree_state(np.r_[machine.home[:3], v])[0][4] for v in (lo[3], hi[3])]
+    assert abs(ends[1] - ends[0]) > 1.0
+
+
 def test_analytic_model_against_mujoco_at_random_states(machine, frictionless):
     """M vs mj_fullM, C qd + G vs qfrc_bias, dx/dq vs the actuator moments (the motor's: its gear) at 40 random
-    states and payloads up to 3 t."""
+    states and payloads up to 3 t, MuJoCo's tree projected onto the machine's joints through the bucket's
+    four-bar by S from MuJoCo's own Jacobians of the loop (dS/dt qd by central differences of it)."""
     m = machine.build(frictionless)
     ids = ModelIds(m)
     dyn = ArmDynamics(m, frictionless)
+    tree = dyn.tree_joints
+    dof = m.jnt_dofadr[tree]
     rng = np.random.default_rng(7)
     lo, hi = m.jnt_range[ids.joints].T
     M = np.zeros((m.nv, m.nv))
     for _ in range(40):
         q, qd, mL = rng.uniform(lo, hi), 0.3 * rng.standard_normal(4), rng.uniform(0.0, 3000.0)
         set_payload(m, mL)
-        d = _forward(m, ids, q, qd)
+        d, S = _forward(m, ids, q, qd, tree)
+        h = 1e-6
+        dS = (_forward(m, ids, q + h * qd, None, tree)[1] - _forward(m, ids, q - h * qd, None, tree)[1]) / (2 * h)
         mujoco.mj_fullM(m, d, M)
-        Mj = M[np.ix_(ids.dof, ids.dof)]
+        Mt = M[np.ix_(dof, dof)]
+        Mj = S.T @ Mt @ S
         assert np.max(np.abs(dyn.mass_matrix(q, mL) - Mj)) <= RTOL * np.max(np.abs(Mj))
-        bias = d.qfrc_bias[ids.dof]
-        assert np.max(np.abs(dyn.bias(q, qd, mL) - bias)) <= RTOL * (np.max(np.abs(bias)) + 1.0)
+        bias = S.T @ (d.qfrc_bias[dof] + Mt @ (dS @ qd))
+        assert np.max(np.abs(dyn.bias(q, qd, mL) - bias)) <= RTOL_FD * (np.max(np.abs(bias)) + 1.0)
         dense = np.zeros((m.nu, m.nv))
         mujoco.mju_sparse2dense(dense, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
-        moment = dense[np.ix_(ids.actuators, ids.dof)]
+        moment = dense[np.ix_(ids.actuators, dof)] @ S
         assert np.max(np.abs(dyn.dxdq_full(q) - moment)) <= RTOL * np.max(np.abs(moment))
     set_payload(m, 0.0)
     assert dyn.dxdq_full(np.zeros(4))[0].tolist() == [m.actuator_gear[ids.actuators[0], 0], 0.0, 0.0, 0.0]
+
+
+def test_the_mass_matrix_derivatives_through_the_linkage(machine):
+    """dM/dq_k through the four-bar (the derivative of S' M S, dS from the loop's constraint) against central
+    differences of M (measured 2e-9 of |dM|, the differences' error), and the complex step the laws take
+    through the same model (Im M(q + i h qd) / h = sum_k dM/dq_k qd_k; measured 1e-15)."""
+    m = machine.build(machine.params())
+    dyn = ArmDynamics(m)
+    rng = np.random.default_rng(11)
+    lo, hi = m.jnt_range[ModelIds(m).joints].T
+    for _ in range(10):
+        q, qd = rng.uniform(lo, hi), rng.standard_normal(4)
+        dM = dyn.mass_matrix_derivatives(q, 1500.0)
+        e = 1e-6
+        fd = np.array([(dyn.mass_matrix(q + e * k, 1500.0) - dyn.mass_matrix(q - e * k, 1500.0)) / (2 * e)
+                       for k in np.eye(4)])
+        assert np.max(np.abs(dM - fd)) <= 1e-6 * np.max(np.abs(fd))
+        h = 1e-30
+        Mc = dyn.mass_matrix(q + 1j * h * qd, 1500.0)
+        along = np.tensordot(qd, dM, axes=1)
+        assert np.max(np.abs(Mc.imag / h - along)) <= 1e-12 * np.max(np.abs(along))
 
 
 def test_plant_pressures_follow_the_pressure_equations_step_by_step(params):
@@ -105,11 +161,12 @@ def test_plant_pressures_follow_the_pressure_equations_step_by_step(params):
 
 @pytest.mark.parametrize("payload", [0.0, PAYLOAD])
 def test_closed_valves_hold_the_excavator_at_home(machine, payload):
-    """u = 0 for 2 s at home: nothing moves (measured |q - home| < 1e-15 rad)."""
+    """u = 0 for 2 s at home: nothing moves but what the bucket linkage's soft constraint gives under the
+    load (measured |q - home| 4e-10 rad empty, 2.0e-8 rad with 1.5 t; a serial chain holds below 1e-15)."""
     arm = HydraulicArm(payload=payload, machine="excavator")
     arm.step(np.zeros(4), n=int(round(2.0 / arm.timestep)))
-    assert np.max(np.abs(arm.q - np.array(machine.home))) < 1e-9
-    assert np.max(np.abs(arm.qd)) < 1e-9
+    assert np.max(np.abs(arm.q - np.array(machine.home))) < 1e-7
+    assert np.max(np.abs(arm.qd)) < 1e-7
 
 
 def _energy(arm, p, P0, x0):

@@ -76,14 +76,14 @@ def test_a_bad_machine_file_names_the_actuator_and_the_field(tmp_path, edit, mat
 
 
 def test_a_cylinder_whose_pins_span_two_joints_is_refused(tmp_path):
-    # the bucket cylinder's base pin moved from the arm onto the boom: its length depends on two joints
+    # the arm cylinder's base pin moved from the boom onto the turret: its length depends on two joints
     def edit(x):
-        x = x.replace('<site name="bucket_base_pin"', '<site name="bucket_base_pin_unused"')
-        boom = x.index('<site name="boom_rod_pin"')
-        return x[:boom] + '<site name="bucket_base_pin" pos="1 0 0.3"/>\n' + x[boom:]
+        x = x.replace('<site name="arm_base_pin"', '<site name="arm_base_pin_unused"')
+        boom = x.index('<site name="boom_base_pin"')
+        return x[:boom] + '<site name="arm_base_pin" pos="1 0 0.3"/>\n' + x[boom:]
 
     path = copy_machine(tmp_path, edit=edit)
-    with pytest.raises(ValueError, match=r"cylinder .bucket_cyl.: its pins must be on two bodies with exactly one"):
+    with pytest.raises(ValueError, match=r"cylinder .arm_cyl.: its pins must be on two bodies with exactly one"):
         load_machine(path)
 
 

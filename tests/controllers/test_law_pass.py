@@ -28,6 +28,7 @@ from hydroarc_mj.control.controller import nominal_model
 
 NAMES = ("Mc", "ML", "Cc", "CL", "Gc", "GL", "x", "dx", "dMc", "dML")
 ZERO_BOUND = 1e-60   # what an exact float zero may come out as: the dropped h^2 terms, relative 1e-60
+CLOSED_RTOL = 1e-28  # a closed chain's real parts against its float terms, of each term's largest entry
 
 
 @pytest.fixture(scope="module", params=["arm", "excavator"])
@@ -38,7 +39,7 @@ def chain(request):
 def states(chain, count, seed=0):
     """Random states, directions, parameters, references and gains of the chain's n joints."""
     rng = np.random.default_rng(seed)
-    n = chain.jbody.shape[0]
+    n = chain.indep.shape[0]
     for _ in range(count):
         yield dict(q=rng.uniform(-0.8, 0.8, n), qd=rng.uniform(-2, 2, n), dqd=rng.uniform(-20, 20, n),
                    th=np.r_[rng.uniform(0, 60), rng.uniform(-500, 500, n)], dth=rng.uniform(-50, 50, n + 1),
@@ -48,17 +49,23 @@ def states(chain, count, seed=0):
 
 def test_the_real_parts_of_the_pass_are_the_float_terms(chain):
     """Bit for bit where the float term is nonzero; an exact zero below 1e-60 (a product of two imaginary
-    parts, h^2 relative, where the float product is zero)."""
+    parts, h^2 relative, where the float product is zero). Through a closed chain's loop (the excavator's bucket
+    four-bar) entries that are round-off in both (1e-14 of the term's size) may differ by the h^2 terms: there
+    within CLOSED_RTOL of each term's largest entry (measured: at most 1.4e-34, in 241 of 2000 arrays)."""
     zeros = 0
+    closed = chain.dyad.shape[0] > 0
     for s in states(chain, 200):
         float_terms = rigid_body_terms_dm(chain, s["q"], s["qd"])
         from_pass = real_terms(configuration_pass(chain, s["q"], s["qd"]), s["qd"])
         for name, f, p in zip(NAMES, float_terms, from_pass):
+            if closed:
+                np.testing.assert_allclose(p, f, rtol=0, atol=CLOSED_RTOL * np.max(np.abs(f)), err_msg=name)
+                continue
             nz = f != 0.0
             np.testing.assert_array_equal(p[nz], f[nz], err_msg=name)
             assert np.all(np.abs(p[~nz]) < ZERO_BOUND), name
             zeros += int(np.sum(~nz))
-    assert zeros > 0   # the dx off-diagonals of the arm's cylinders, the payload's zero entries
+    assert closed or zeros > 0   # the dx off-diagonals of the arm's cylinders, the payload's zero entries
 
 
 def test_the_rate_from_the_pass_is_the_complex_pass_through_the_whole_model(chain):

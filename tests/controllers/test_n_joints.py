@@ -40,6 +40,7 @@ from hydroarc_mj.arm.dynamics import (
     Chain,
     cylinder_geometry,
     det_adj_terms,
+    loop_fields,
     mass_matrix_terms,
     rigid_body_terms,
     solve3,
@@ -89,7 +90,7 @@ def _machine(n):
                   pin_body=pin_body, pin_pos=pin_pos, L0=np.zeros(n), gravity=np.array([0.0, 0.0, -9.81]), payload=n)
     if MOTORS:
         fields.update(motor_joint=np.where(motor, np.arange(n), -1).astype(np.int64), gear=np.where(motor, 1.0, 0.0))
-    chain = Chain(**fields)
+    chain = Chain(**fields, **loop_fields(n))
     rng = np.array([lk["rng"] for lk in links])
     qs = np.linspace(rng[:, 0], rng[:, 1], 41)
     L = np.array([cylinder_geometry(chain, q)[0] for q in qs])

@@ -71,9 +71,10 @@ def test_the_valve_aware_observer_recovers_its_ideal_valve_error_at_80_hz():
 
 def test_told_of_the_excavators_10_hz_valves_the_backstepping_beats_its_ideal_valve_design():
     """The excavator's case 1 with its own valves (10 Hz, damping 1), the backstepping's tuned gains and the valve
-    step's defaults: measured max|e| after 0.5 s 0.283, 0.529, 0.472, 16.7 mrad told of the valves against 0.442,
-    0.796, 0.657, 28.7 not told (the robust term in the spool target, its earlier form: 19.9, 9.89, 11.1, 129, every
-    valve chattering). Bound: told below 0.8x not told on every joint (measured 0.58-0.72x)."""
+    step's defaults: measured max|e| after 0.5 s 0.285, 0.530, 0.473, 16.0 mrad told of the valves against 0.442,
+    0.795, 0.659, 26.9 not told (with a direct bucket link and the robust term in the spool target, its earlier form:
+    19.9, 9.89, 11.1, 129, every valve chattering). Bound: told below 0.8x not told on every joint (measured
+    0.60-0.72x)."""
     fields = valves.valve_fields(10.0, 1.0)
     untold = valves.run_one(valves.scenario("backstepping", "tuned", fields, machine="excavator"))
     told = valves.run_one(valves.scenario("backstepping", "tuned", fields, machine="excavator", told=fields))

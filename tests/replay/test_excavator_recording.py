@@ -17,6 +17,7 @@ from rerun.chunk import RrdReader
 from rrd_reading import column, rrd_chunks  # tests/ is on sys.path (pytest rootdir)
 
 from hydroarc_mj.arm.machine import load_machine
+from hydroarc_mj.arm.model import ModelIds, set_pose
 from hydroarc_mj.replay import recording
 from hydroarc_mj.run.build import run_scenario
 from hydroarc_mj.run.scenario import load_scenario
@@ -122,9 +123,10 @@ def test_bodies_and_cylinders_move_as_in_mujoco(chunks, run, model):
     barrel = {c: column(chunks[f"world/arm/{c}/barrel"][1], "Transform3D:translation")[1] for c in CYLINDERS}
     rod = {c: column(chunks[f"world/arm/{c}/rod"][1], "Transform3D:translation")[1] for c in CYLINDERS}
     assert all(len(v[0]) == len(idx) for v in poses.values())
+    ids = ModelIds(model)
+    assert [int(a) for a in ids.qpos] == [int(a) for a in qadr]
     for row, k in enumerate(idx):
-        d.qpos[qadr] = run.q[k]
-        mujoco.mj_kinematics(model, d)
+        set_pose(model, d, ids, run.q[k])   # the bucket's four-bar closed by MuJoCo's kinematics
         for g, (pos, quat) in poses.items():
             gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g)
             np.testing.assert_allclose(pos[row][0], d.geom_xpos[gid], atol=1e-5, err_msg=g)

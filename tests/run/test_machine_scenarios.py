@@ -31,10 +31,11 @@ def test_a_scenario_names_its_machine_by_a_path_relative_to_the_file(tmp_path):
     text = (SCENARIO_DIR / "excavator" / "no_load.toml").read_text().replace('machine = "excavator"',
                                                                            'machine = "machines/digger.xml"')
     (tmp_path / "dig.toml").write_text(text)
-    s = load_scenario(tmp_path / "dig.toml").override({"controller.name": "pid", "duration": 0.2})
+    # the same gains on both (a machine named by its path has the paper set only)
+    same = {"controller.name": "pid", "controller.gain_set": "paper", "duration": 0.2}
+    s = load_scenario(tmp_path / "dig.toml").override(same)
     assert s.machine().xml == (tmp_path / "machines" / "digger.xml").resolve()
-    mine, shipped = run_scenario(s), run_scenario(get_case("no_load", "excavator").override(
-        {"controller.name": "pid", "duration": 0.2}))
+    mine, shipped = run_scenario(s), run_scenario(get_case("no_load", "excavator").override(same))
     np.testing.assert_array_equal(mine.q, shipped.q)
     assert mine.machine == str((tmp_path / "machines" / "digger.xml").resolve()) and shipped.machine == "excavator"
 
@@ -44,7 +45,7 @@ def test_a_scenario_names_its_machine_by_a_path_relative_to_the_file(tmp_path):
     ({"plant": {"machine": "excavator"}}, "motion.q_start",
      "must have 4 angles [rad], one per joint of machine excavator (swing, boom, arm, bucket); got 3"),
     ({"plant": {"machine": "excavator"}, "motion": {"q_start": [0, 0.3, -1.87, 0.8], "q_goal": [0, 0.3, -1.87, 3.0]}},
-     "motion.q_goal", "bucket 3 rad is outside its joint range [-0.15, 1.95] rad"),
+     "motion.q_goal", "bucket 3 rad is outside its joint range [-0.109, 2.113] rad"),
     ({"plant": {"machine": "excavator", "params": {"kq1": [1e-7, 1e-7]}},
       "motion": {"q_start": [0, 0.3, -1.87, 0.8], "q_goal": [0.4, 0, -2.25, 0]}},
      "plant.params.kq1", "must have 4 values (swing, boom, arm, bucket); got shape (2,)"),

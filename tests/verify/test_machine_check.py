@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from hydroarc_mj import cli
-from hydroarc_mj.arm.assets import ARM_XML
+from hydroarc_mj.arm.assets import ARM_XML, MJCF_DIR
 from hydroarc_mj.verify.machine_check import MODEL_RTOL, MachineError, check_machine
 
 TOML = ARM_XML.with_suffix(".toml")
@@ -72,3 +72,18 @@ def test_the_command_exits_0_on_the_shipped_arm_and_2_on_a_broken_one(machine, c
     assert "1 problem(s):\n  boom_cyl: cylinders.boom_cyl.Vh2" in capsys.readouterr().out
     assert cli.main(["check-machine", str(machine(toml=lambda t: t.replace("Pr = 0.0 ", "Pr = 8.0e6 ")))]) == 2
     assert "arm.toml: supply.Ps: must be > Pr" in capsys.readouterr().err
+
+
+def test_the_excavator_passes_through_its_bucket_linkage_and_a_broken_loop_exits_2(tmp_path, capsys):
+    """The excavator's four-bar: the model check projects MuJoCo's tree through the loop (measured 3.6e-15), the
+    bucket cylinder's row is the linkage's (its length over the joint range); a weld in place of the connect
+    exits 2 naming the equality."""
+    r = check_machine(MJCF_DIR / "excavator.xml")
+    assert r.ok and r.model_error <= MODEL_RTOL
+    bucket = r.rows[3]
+    assert bucket.actuator == "bucket_cyl" and bucket.length_at_limits == pytest.approx((3.1900, 2.3099), abs=1e-4)
+    text = (MJCF_DIR / "excavator.xml").read_text().replace('<connect name="bucket_linkage"', '<weld name="weld"')
+    (tmp_path / "weld.xml").write_text(text)
+    (tmp_path / "weld.toml").write_text((MJCF_DIR / "excavator.toml").read_text())
+    assert cli.main(["check-machine", str(tmp_path / "weld.xml")]) == 2
+    assert "equality 'weld' is not a connect" in capsys.readouterr().err
