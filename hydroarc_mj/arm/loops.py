@@ -133,13 +133,10 @@ def loop_from_model(m: mujoco.MjModel, loop: tuple, index: dict, tree_joint: dic
     d.qpos[:] = home
     mujoco.mj_kinematics(m, d)
     w = d.xaxis[rocker]
-    o_r, o_l = d.xanchor[rocker], d.xanchor[link]
-    pin = d.xpos[b1] + d.xmat[b1].reshape(3, 3) @ x1
+    o_l = d.xanchor[link]
     end = d.xpos[b0] + d.xmat[b0].reshape(3, 3) @ x0
-    flat = lambda v: v - w * (w @ v)
-    u, t = flat(pin - o_r), flat(o_l - o_r)
-    sign = 1.0 if float(w @ np.cross(u, t)) >= 0.0 else -1.0
-    lengths = (float(np.linalg.norm(t)), float(np.linalg.norm(flat(end - o_l))))
+    sign = _branch(d, loop)
+    lengths = (float(np.linalg.norm(_flat(w, o_l - d.xanchor[rocker]))), float(np.linalg.norm(_flat(w, end - o_l))))
     angles = (float(home[m.jnt_qposadr[rocker]]), float(home[m.jnt_qposadr[link]]))
     return Loop((tree_joint[rocker], tree_joint[link]), (index[b0], index[b1]), np.array([x0, x1]), angles, sign,
                 lengths)
@@ -360,25 +357,36 @@ def _angle(w, v1, v2) -> float:
     return float(np.arctan2(w @ np.cross(v1, v2), v1 @ v2))
 
 
-def close_loops(m: mujoco.MjModel, d: mujoco.MjData, loops: list, home: np.ndarray) -> None:
+def _branch(d: mujoco.MjData, loop: tuple) -> float:
+    """The loop's branch in the pose of ``d`` (kinematics done): +1 where the link's hinge lies to the left of the
+    line from the rocker's pivot to the pin, about the rocker's axis, else -1."""
+    rocker, link, _, (b1, x1) = loop
+    w = d.xaxis[rocker]
+    u = _flat(w, d.xpos[b1] + d.xmat[b1].reshape(3, 3) @ x1 - d.xanchor[rocker])
+    t = _flat(w, d.xanchor[link] - d.xanchor[rocker])
+    return 1.0 if float(w @ np.cross(u, t)) >= 0.0 else -1.0
+
+
+def home_branches(m: mujoco.MjModel, loops: list, home: np.ndarray) -> list[float]:
+    """Each loop's branch (:func:`_branch`) in the home pose: the one :func:`close_loops` keeps."""
+    d = mujoco.MjData(m)
+    d.qpos[:] = home
+    mujoco.mj_kinematics(m, d)
+    return [_branch(d, loop) for loop in loops]
+
+
+def close_loops(m: mujoco.MjModel, d: mujoco.MjData, loops: list, home: np.ndarray, branches: list[float]) -> None:
     """Set each loop's dyad in ``d`` (the machine's joints already in d.qpos) to the angles that close it, on the
-    home pose's branch (the closed form of :func:`dyad_angles`, on MuJoCo's own kinematics), and leave the
-    kinematics done there."""
+    home pose's branch (``branches``, :func:`home_branches`; the closed form of :func:`dyad_angles`, on MuJoCo's own
+    kinematics), and leave the kinematics done there."""
     for rocker, link, _, _ in loops:
         for j in (rocker, link):
             d.qpos[m.jnt_qposadr[j]] = home[m.jnt_qposadr[j]]
     mujoco.mj_kinematics(m, d)
-    ref = mujoco.MjData(m)
-    ref.qpos[:] = home
-    mujoco.mj_kinematics(m, ref)
-    for rocker, link, (b0, x0), (b1, x1) in loops:
+    for (rocker, link, (b0, x0), (b1, x1)), sign in zip(loops, branches):
         w, o_r, o_l = d.xaxis[rocker].copy(), d.xanchor[rocker].copy(), d.xanchor[link].copy()
         pin = d.xpos[b1] + d.xmat[b1].reshape(3, 3) @ x1
         end = d.xpos[b0] + d.xmat[b0].reshape(3, 3) @ x0
-        wh = ref.xaxis[rocker]
-        uh = _flat(wh, ref.xpos[b1] + ref.xmat[b1].reshape(3, 3) @ x1 - ref.xanchor[rocker])
-        th = _flat(wh, ref.xanchor[link] - ref.xanchor[rocker])
-        sign = 1.0 if float(wh @ np.cross(uh, th)) >= 0.0 else -1.0
         a, b = np.linalg.norm(_flat(w, o_l - o_r)), np.linalg.norm(_flat(w, end - o_l))
         u = _flat(w, pin - o_r)
         D = np.linalg.norm(u)

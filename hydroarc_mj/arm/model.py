@@ -11,7 +11,7 @@ import numpy as np
 from hydroarc_mj.arm import callbacks
 from hydroarc_mj.arm.assets import ARM_XML, DEFAULT_TIMESTEP, HOME_POSE, MAX_TIMESTEP, MJCF_DIR, SCENE_XML
 from hydroarc_mj.arm.hydraulics import N_BASE_ACT, N_CYLINDER_PARAMS, CylinderParam, pack_params, spool_order
-from hydroarc_mj.arm.loops import close_loops, find_loops, home_qpos
+from hydroarc_mj.arm.loops import close_loops, find_loops, home_branches, home_qpos
 from hydroarc_mj.arm.params import JOINT_NAMES, ArmParams, default_params
 
 #: the plant integrators a scenario can name: MuJoCo's Euler (the pressures a semi-implicit Euler step with
@@ -169,13 +169,18 @@ class ModelIds:
         """The machine's closed loops (hydroarc_mj.arm.loops.find_loops; empty for a serial chain)."""
         return find_loops(self.model, self.joints, home_qpos(self.model)) if self.model.neq else []
 
+    @functools.cached_property
+    def loop_branches(self) -> list[float]:
+        """Each loop's branch in the home pose (hydroarc_mj.arm.loops.home_branches)."""
+        return home_branches(self.model, self.loops, home_qpos(self.model))
+
 
 def set_pose(m: mujoco.MjModel, d: mujoco.MjData, ids: ModelIds, q) -> None:
     """Put the machine's joint angles q in d.qpos (a closed chain's dyads where they close its loops) and do
     the kinematics."""
     d.qpos[ids.qpos] = q
     if ids.loops:
-        close_loops(m, d, ids.loops, home_qpos(m))
+        close_loops(m, d, ids.loops, home_qpos(m), ids.loop_branches)
     else:
         mujoco.mj_kinematics(m, d)
 

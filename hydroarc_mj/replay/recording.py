@@ -268,8 +268,9 @@ def _posing(model: mujoco.MjModel):
     """d -> the kinematics of d.qpos: a closed chain's dyads first set where they close its loops."""
     if not model.neq:
         return lambda d: mujoco.mj_kinematics(model, d)
-    loops, home = ModelIds(model, sensors=False).loops, home_qpos(model)
-    return lambda d: close_loops(model, d, loops, home)
+    ids = ModelIds(model, sensors=False)
+    loops, home, branches = ids.loops, home_qpos(model), ids.loop_branches
+    return lambda d: close_loops(model, d, loops, home, branches)
 
 
 def _check_q(q, n: int) -> np.ndarray:
