@@ -23,6 +23,15 @@ from the printed equations:
 * robust term: beta_e Q_Lds = -k_s3 z3 (condition ii: z3' I beta_e Q_Lds = -I k_s3 |z3|^2 <= 0; condition i
   holds with eps_3 = h_3^2 / (4 I_min k_s3) for h_3 >= |phi3| (beta_max - beta_min) + |W| delta).
 
+``betas="from_theta"`` (not the paper's; default "adapted", eq. 36) takes the betas as beta(theta^) of step 1's
+estimates (eq. 29: m^_L^k and m^_L^k T^_n) at every sample instead of adapting them on their own. The n (n + 1)
+independent estimates are functions of 1 + n physical parameters; on four joints one motion does not hold them
+near that manifold, and the T blocks run into their bounds (docs/excavator.md, section 10). On it, I^ is the
+|M| of a payload in its range, so I^ > 0 as before, and step 2's residual -z3' phi3 beta~ is no longer cancelled
+by an adaptation: it is bounded (theta^ and theta in their bounds) and left to the robust term, condition (i)
+with the same h_3, so the robust-performance result stands and the asymptotic one needs theta^ -> theta (which
+the least-squares estimator of step 1, ``payload_estimator="ls"``, gives for m_L under excitation).
+
 On n joints (eq. 4 for an n x n M): |M| = I_c + sum_k I_sk m_L^k has degree n and adj M = sum_k Mbar_k
 m_L^k degree n - 1 (:func:`hydroarc_mj.arm.linalg.det_adj_poly`), so beta (eq. 29) has n (n + 1) entries:
 beta_1..n = m_L, m_L^2, .., m_L^n (I, C_t qd + G_t and adj M are polynomials in m_L of degree <= n), then
@@ -56,6 +65,7 @@ from .arc_core import (
     virtual_control_qd_jacobian,
 )
 from .common import (
+    choice,
     compressibility_flow,
     copy_into,
     gain,
@@ -92,6 +102,7 @@ from .valve_step import (
 
 M_MAX = THETA_MAX[0]
 T_MAX = THETA_MAX[1]
+BETAS = ("adapted", "from_theta")   # the betas by eq. (36), or beta(theta^) of step 1 (module docstring)
 BETA_NAMES = ("beta_mL", "beta_mL2", "beta_mL3", "beta_T1", "beta_T2", "beta_T3", "beta_mLT1", "beta_mLT2",
               "beta_mLT3", "beta_mL2T1", "beta_mL2T2", "beta_mL2T3")
 # bounds implied by m_L in [0, 60] kg and |T_n| <= 200 N m (eq. 29)
@@ -259,6 +270,7 @@ class OverparamGains(NamedTuple):
     beta_lo: np.ndarray  # (n (n + 1),) bounds of beta^ (beta_bounds)
     beta_hi: np.ndarray
     valve: ValveStep     # the spool step (order 0 where the nominal valve is ideal)
+    betas_from_theta: float  # 1: the betas are beta(theta^) of step 1 each sample; 0: eq. (36)
 
 
 class OverparamState(NamedTuple):
@@ -309,15 +321,18 @@ class OverparamARC(CommittedGains, Step1ARC):
                  valve_k4=VALVE_STEP_DEFAULTS["valve_k4"],
                  valve_k5=VALVE_STEP_DEFAULTS["valve_k5"], valve_filter=VALVE_STEP_DEFAULTS["valve_filter"],
                  valve_bandwidth_error=VALVE_STEP_DEFAULTS["valve_bandwidth_error"],
-                 valve_eps=VALVE_STEP_DEFAULTS["valve_eps"]):
+                 valve_eps=VALVE_STEP_DEFAULTS["valve_eps"], betas="adapted"):
         """``valve_*``: the valve step's options (:mod:`controllers.valve_step`), used where the nominal model has a
         valve.
 
         ``payload_estimator``: "gradient" (the paper: step 1's m_L by eq. 36) or "ls" (step 1's m_L from the
         least-squares estimator, as in the observer-based ARC; see there for the ``ls_*`` options). The
         estimator runs in either case and reports its estimates as ``ls_*``; the betas keep eq. (36).
+        ``betas``: "adapted" (eq. 36, the paper) or "from_theta" (beta(theta^) of step 1 each sample, Gamma_beta
+        unused; module docstring).
         On n joints Gamma_theta has 1 + n entries and Gamma_beta n (n + 1) (defaults on n != 3: module
         docstring)."""
+        choice("betas", betas, BETAS)
         n = nominal.n_joints
         b = nominal.bounds
         self.lo, self.hi = step1_bounds(n, b.payload_max, b.disturbance_max)
@@ -327,16 +342,17 @@ class OverparamARC(CommittedGains, Step1ARC):
                                          payload_estimator, ls_lambda, ls_forgetting, ls_rate, ls_gate, b)
         on = 1.0 if adapt else 0.0
         names = step1_theta_names(self.joints)
-        betas = beta_names(n)
-        self.theta_names = names + betas + tuple("ls_" + v for v in ls_theta_names(self.joints))
+        labels = beta_names(n)
+        self.theta_names = names + labels + tuple("ls_" + v for v in ls_theta_names(self.joints))
         Gamma_beta = self.sized("Gamma_beta", Gamma_beta)
         self.valve = valve_step_constants(nominal, self.dt, valve_k4, valve_k5, valve_filter, valve_bandwidth_error,
                                           valve_eps)
         self.gains = OverparamGains(self.k1, self.K2, self.K3, self.Ks2, self.ks3,
                                     self.theta_gain("Gamma_theta", Gamma_theta, names) * on,
-                                    gain("Gamma_beta", Gamma_beta, (n * (n + 1),), labels=betas) * on, self.dt,
+                                    gain("Gamma_beta", Gamma_beta, (n * (n + 1),), labels=labels) * on, self.dt,
                                     1.0 if (ls and adapt) else 0.0, rate, gate, est, self.lo, self.hi,
-                                    self.beta_lo, self.beta_hi, self.valve)
+                                    self.beta_lo, self.beta_hi, self.valve,
+                                    1.0 if betas == "from_theta" else 0.0)
 
     def reset(self, t, meas: Measurement):
         beta = np.clip(beta_of(self.theta0), self.beta_lo, self.beta_hi)
@@ -376,6 +392,8 @@ def overparam_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     ``ref`` (4, n) is q_d and its first three derivatives at this sample.
     """
     theta, beta, k1, K2, Ks2 = state.theta, state.beta, g.k1, g.K2, g.Ks2
+    if g.betas_from_theta > 0.0:
+        betas_of_theta(theta, beta)
     P_L = hyd.A1 * P1 - hyd.A2 * P2
     r0, r1, r2, r3 = ref[0], ref[1], ref[2], ref[3]
     # one pass through the kinematics at q + i h qd serves step 1, the adjugate model, the geometry (its
@@ -407,8 +425,22 @@ def overparam_step(chain, hyd, g, state, q, qd, P1, P2, ref):
     Q0 = compressibility_flow(x, J * qd, hyd)
     u = valve_command(Q0 + a / hyd.beta_e, P1, P2, x, hyd, hyd.u_max)
     copy_into(theta, integrate_projected(theta, theta_rate, g.lo, g.hi, g.dt))
-    copy_into(beta, integrate_projected(beta, g.Gamma_beta * (phi3.T @ z3), g.beta_lo, g.beta_hi, g.dt))
+    if g.betas_from_theta == 0.0:
+        copy_into(beta, integrate_projected(beta, g.Gamma_beta * (phi3.T @ z3), g.beta_lo, g.beta_hi, g.dt))
     return valve_step(g.valve, state.valve, u, z3)
+
+
+@njit(cache=True)
+def betas_of_theta(theta, beta):
+    """beta = beta(theta) of eq. (29) in place (:func:`beta_of`'s order: m_L^1..n, then m_L^k T_n, k = 0..n-1)."""
+    n = theta.shape[0] - 1
+    m = theta[0]
+    mk = 1.0
+    for k in range(n):
+        for j in range(n):
+            beta[n + n * k + j] = mk * theta[1 + j]
+        mk = mk * m
+        beta[k] = mk
 
 
 @njit(cache=True)

@@ -554,6 +554,10 @@ def _add_tune(sub) -> None:
     p.add_argument("--narrow", type=float, default=None, metavar="FRACTION",
                    help="search only the box the starts span, widened on each side by FRACTION (0.001-1) of each "
                         "range (on its log scale where the range is log)")
+    p.add_argument("--fix", nargs="+", default=[], metavar="OPTION=VALUE",
+                   help="controller options outside the search space held in every trial and written with the "
+                        "gains (a TOML value or a bare word each), e.g. betas=from_theta payload_estimator=ls for "
+                        "the overparametrizing ARC's variant")
     p.add_argument("--hold", default=None, metavar="SET",
                    help="also run the training cases on the machine's own plant (without --plant, told nothing "
                         "more) and keep their objective within the protocol's hold ratio of gain set SET's there "
@@ -566,9 +570,10 @@ def _add_tune(sub) -> None:
     p.set_defaults(func=_tune)
 
 
-def plant_fields(items, option: str = "--plant") -> dict:
-    """``["valve_bandwidth_hz=80", ...]`` as {field: value} (TOML values), or a ValueError naming the option
-    and the item."""
+def plant_fields(items, option: str = "--plant", words: bool = False) -> dict:
+    """``["valve_bandwidth_hz=80", ...]`` as {field: value} (TOML values; with ``words`` a bare word such as
+    ``from_theta`` is that string), or a ValueError naming the option and the item."""
+    import re
     import tomllib
 
     out = {}
@@ -576,6 +581,9 @@ def plant_fields(items, option: str = "--plant") -> dict:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise ValueError(f"{option} {item!r}: expected FIELD=VALUE")
+        if words and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", value.strip()) and value.strip() not in ("true", "false"):
+            out[key.strip()] = value.strip()
+            continue
         try:
             out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
         except tomllib.TOMLDecodeError:
@@ -590,7 +598,8 @@ def _tune(args) -> int:
     try:
         plant = plant_fields(args.plant)
         told = plant_fields(args.nominal, "--nominal")
-        checked_space(args.controller, args.machine, plant, told, tuple(args.start), args.narrow, args.hold)
+        fixed = plant_fields(args.fix, "--fix", words=True)
+        checked_space(args.controller, args.machine, plant, told, tuple(args.start), args.narrow, args.hold, fixed)
     except (TuningError, ValueError) as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -601,7 +610,7 @@ def _tune(args) -> int:
         with Executor.choose(args.serial, args.scheduler, args.workers) as executor:
             report = tune(args.controller, args.trials, args.out, args.seed, executor, command=command,
                           machine=args.machine, plant=plant, nominal=told, starts=tuple(args.start),
-                          narrow=args.narrow, hold=args.hold)
+                          narrow=args.narrow, hold=args.hold, fixed=fixed)
     except ExecutorError as exc:
         print(f"hydroarc tune: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED

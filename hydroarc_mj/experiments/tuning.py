@@ -35,6 +35,10 @@ a small part of the ranges, docs/valves.md):
   sampled from the start, does not reach in the budget. The paper gains stay the first trial, outside the box
   where they lie there.
 
+* ``fixed`` (``--fix OPTION=VALUE``): controller options outside the search space held at VALUE in every trial
+  (the paper gains' too), such as a design variant (``betas=from_theta`` of the overparametrizing ARC); the
+  record's gains hold them, so the gain set is the design that was tuned.
+
 What a tuning writes: ``DIR/history.csv`` (every trial: objective, constraints, gains),
 ``DIR/history.png`` (best feasible objective against trial), ``DIR/<name>.toml`` (the record to
 commit: command, budget, seed, objective, constraints, gains, and the ``plant`` fields it trained with where
@@ -388,17 +392,21 @@ class TuningReport:
 
 def checked_space(name: str, machine: str = PAPER_MACHINE, plant: dict | None = None,
                   nominal: dict | None = None, starts: tuple[str, ...] = (), narrow: float | None = None,
-                  hold: str | None = None) -> dict[str, Gain]:
+                  hold: str | None = None, fixed: dict | None = None) -> dict[str, Gain]:
     """The controller's search space on ``machine`` (narrowed to the starts' box by ``narrow``), after checking
-    that the machine has the training cases, that the training scenarios take ``plant``, ``nominal`` and every
-    start, and that the controller has the gain set ``hold`` (a TuningError or a ScenarioError naming what is
-    wrong)."""
+    that the machine has the training cases, that the training scenarios take ``plant``, ``nominal``, the
+    ``fixed`` options (none of them searched) and every start, and that the controller has the gain set ``hold``
+    (a TuningError or a ScenarioError naming what is wrong)."""
     training_cases(machine)
     space = search_space(name, machine, nominal)
+    searched = sorted(set(fixed or {}) & set(space))
+    if searched:
+        raise TuningError(f"--fix {', '.join(searched)}: searched by the tuning of {name!r}; --fix holds the "
+                          f"options outside its search space {sorted(space)}")
     paper = default_params_of(name, space, machine)
     started = start_params(name, space, starts, paper, machine)
     for params in [paper, *started]:
-        training_scenarios(name, options_from_params(space, params), machine, plant, nominal)
+        training_scenarios(name, {**(fixed or {}), **options_from_params(space, params)}, machine, plant, nominal)
     if hold is not None:
         try:
             registry.resolve_gain_set(name, hold, machine)
@@ -410,7 +418,7 @@ def checked_space(name: str, machine: str = PAPER_MACHINE, plant: dict | None = 
 def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str | None = None,
          progress: bool = True, machine: str = PAPER_MACHINE, plant: dict | None = None,
          nominal: dict | None = None, starts: tuple[str, ...] = (), narrow: float | None = None,
-         hold: str | None = None) -> TuningReport:
+         hold: str | None = None, fixed: dict | None = None) -> TuningReport:
     """Tune controller ``name`` with ``trials`` trials (see the module docstring) on a shipped ``machine``'s
     training cases, their true plant with the ArmParams fields ``plant`` in place; ``executor`` where each
     trial's runs go (an :class:`~hydroarc_mj.experiments.executor.Executor`; None: in this process). A bad
@@ -420,12 +428,14 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
     clipped into the ranges, an option a source lacks at the paper gains'): a tuning that starts from a feasible
     point, such as the "tuned" set told of a valve, cannot end worse than it. ``narrow``: the ranges narrowed to
     the starts' box (:func:`narrowed_space`); ``hold``: a gain set whose objective on the machine's own plant the
-    trials keep within :data:`HOLD_RATIO` (the constraint ``hold``, module docstring)."""
+    trials keep within :data:`HOLD_RATIO` (the constraint ``hold``, module docstring); ``fixed``: controller
+    options outside the search space held in every trial and written with the gains."""
     import optuna
 
     plant = dict(plant or {})
     nominal = dict(nominal or {})
-    space = checked_space(name, machine, plant, nominal, tuple(starts), narrow, hold)
+    fixed = dict(fixed or {})
+    space = checked_space(name, machine, plant, nominal, tuple(starts), narrow, hold, fixed)
     if not (isinstance(trials, int) and trials >= 1):
         raise TuningError(f"trials must be an integer >= 1; got {trials!r}")
     held = None if hold is None else hold_of(name, hold, executor, machine)
@@ -444,7 +454,7 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
         trial = study.ask()
         with warnings.catch_warnings():   # the paper gains outside a narrowed box: evaluated where they are
             warnings.filterwarnings("ignore", message="Fixed parameter .* is out of range", category=UserWarning)
-            options = _suggest(trial, space)
+            options = {**fixed, **_suggest(trial, space)}
         ev = evaluate(name, options, executor, machine, plant, nominal, held)
         for key in ev.constraints:
             trial.set_constraint(key, ev.constraints[key])
@@ -477,6 +487,8 @@ def tune(name: str, trials: int, out, seed: int = 0, executor=None, command: str
         if starts:
             best["starts"] = list(starts)   # the trials after the paper gains' (best_trial may be one of them)
             best["start_gains"] = start_gains(starts, history)
+        if fixed:
+            best["fixed"] = fixed           # the options held in every trial (also in the gains)
         if narrow is not None:
             best["narrow"] = narrow         # the ranges were the starts' box, widened by this fraction
         if held is not None:

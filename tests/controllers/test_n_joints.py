@@ -796,3 +796,32 @@ def test_paper_arm_laws_are_bit_for_bit_the_3_joint_forms():
         np.testing.assert_array_equal(s.theta_u, ref.theta_u)
         np.testing.assert_array_equal(s.P, ref.P)
         np.testing.assert_array_equal(s.info, info)
+
+
+def test_overparam_betas_from_theta(machine):
+    """betas="from_theta": each sample's betas are beta(theta^) of step 1's estimates at that sample (eq. 29, as
+    beta_of gives them), not adapted (Gamma_beta has no effect), and the law is the adapted one's with those betas
+    (bit for bit); a value it does not take is named."""
+    n = machine.n_joints
+    rng = np.random.default_rng(12)
+    lo, hi = overparam.step1_bounds(n, machine.bounds.payload_max, machine.bounds.disturbance_max)
+    for R, q, qd in _states(machine, rng, 3):
+        P1, P2 = _pressures(machine, _force_noise(machine, rng), rng)
+        theta = lo + rng.uniform(0.1, 0.9, n + 1) * (hi - lo)
+        u, betas = {}, {}
+        for variant, rate in [("from_theta", 1.0), ("from_theta", 1e6), ("adapted", 1.0)]:
+            ctrl = registry.make_controller("overparam", machine, DT, betas=variant,
+                                            Gamma_beta=np.array(overparam.default_gamma_beta(n)) * rate)
+            meas = _start(ctrl, q, qd, P1, P2, R)
+            ctrl.state.theta[:] = theta
+            ctrl.state.beta[:] = (rng.uniform(*overparam.beta_bounds(n)) if variant == "from_theta"
+                                  else betas["from_theta", 1.0])
+            u[variant, rate] = ctrl.update(0.0, meas).copy()
+            betas[variant, rate] = ctrl.state.beta.copy()
+        np.testing.assert_allclose(betas["from_theta", 1.0], overparam.beta_of(theta), rtol=1e-14, atol=0.0)
+        np.testing.assert_array_equal(betas["from_theta", 1e6], betas["from_theta", 1.0])
+        assert not np.array_equal(betas["adapted", 1.0], betas["from_theta", 1.0]), "the adapted betas move"
+        np.testing.assert_array_equal(u["from_theta", 1e6], u["from_theta", 1.0])
+        np.testing.assert_array_equal(u["adapted", 1.0], u["from_theta", 1.0])
+    with pytest.raises(ValueError, match=r"controller option betas must be one of \('adapted', 'from_theta'\)"):
+        registry.make_controller("overparam", machine, DT, betas="theta")

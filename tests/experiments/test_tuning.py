@@ -353,3 +353,30 @@ def test_a_bad_hold_or_narrow_is_named(tmp_path, capsys, extra, message):
     assert cli.main(tune) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "t").exists()
+
+
+def test_a_tuning_holds_fixed_options_and_records_them(tmp_path, monkeypatch, capsys):
+    """--fix: options outside the search space held in every trial (the paper gains' too) and written with the
+    gains and as ``fixed`` (the runs replaced by a stand-in objective, k1 [rad]); an option the search space has,
+    one the controller does not take, or a value it refuses, exits 2 naming it, before any trial."""
+    seen = []
+
+    def stand_in(name, options, *args):
+        seen.append(dict(options))
+        return tuning.Evaluation(float(options["k1"]), dict.fromkeys(tuning.CONSTRAINTS, -1.0), {})
+
+    monkeypatch.setattr(tuning, "evaluate", stand_in)
+    fixed = {"betas": "from_theta", "payload_estimator": "ls"}
+    report = tuning.tune("overparam", 3, tmp_path / "t", seed=1, progress=False, fixed=fixed)
+    assert len(seen) == 3 and all(o["betas"] == "from_theta" and o["payload_estimator"] == "ls" for o in seen)
+    assert seen[0] == {**fixed, **tuning.paper_options("overparam", tuning.search_space("overparam"))}
+    assert report.best["fixed"] == fixed and report.best["gains"]["betas"] == "from_theta"
+    monkeypatch.undo()
+    tune = ["tune", "--controller", "overparam", "--trials", "1", "--out", str(tmp_path / "u"), "--fix"]
+    for items, message in [(["K3=100"], "--fix K3: searched by the tuning of 'overparam'"),
+                           (["betas=bogus"], "controller.gains.betas: controller option betas must be one of"),
+                           (["beta=from_theta"], "controller.gains.beta: controller 'overparam': unknown option"),
+                           (["betas"], "--fix 'betas': expected FIELD=VALUE")]:
+        assert cli.main(tune + items) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "u").exists()
