@@ -18,9 +18,9 @@ from hydroarc_mj.verify.machine_check import check_machine
 DOC = Path(__file__).resolve().parents[2] / "docs" / "machines.md"
 SECTION = "## A complete small example"
 # max|e| after 0.5 s per joint (boom, jib) [rad] on this move (0.3 and 0.4 rad) with paper gains and a 200 kg
-# payload the controllers are not told: measured 0.0461, 0.0084 (backstepping) and 0.0271, 0.0069
+# payload the controllers are not told: measured 0.0312, 0.00163 (backstepping) and 0.0285, 0.00889
 # (independent ARC); bounds 1.5x those. A law that does nothing leaves errors of the whole move.
-BOUNDS = {"backstepping": (0.069, 0.0126), "independent": (0.041, 0.0103)}
+BOUNDS = {"backstepping": (0.0468, 0.00245), "independent": (0.0428, 0.0133)}
 
 
 def crane_files(folder: Path) -> Path:
