@@ -284,11 +284,7 @@ def closed_chain_terms(chain, q):
     joint coordinates (hydroarc_mj.arm.loops.reduce_terms)."""
     qt = tree_angles(chain, q)
     R, p, w, o, Mc, ML, Gc, GL, dMc, dML = _model_terms(chain, qt, True)
-    nc = chain.L0.shape[0]
-    nj = chain.jbody.shape[0]
-    x = np.empty(nc, dtype=q.dtype)
-    dx = np.empty((nc, nj), dtype=q.dtype)
-    _cylinder_terms(chain, qt, R, p, w, o, x, dx)
+    x, dx = _cylinder_terms(chain, qt, R, p, w, o)
     S, dS = loop_projection(chain, R, p, w, o)
     Mc, ML, Gc, GL, dx, dMc, dML = reduce_terms(S, dS, Mc, ML, Gc, GL, dx, dMc, dML)
     return Mc, ML, Gc, GL, x, dx, dMc, dML
@@ -411,12 +407,14 @@ def _body_terms(chain, R, p, w, o, Mc, ML, Gc, GL, dMc, dML, derivatives):
 
 
 @njit(cache=True, inline='always')
-def _cylinder_terms(chain, q, R, p, w, o, x, dx):
-    """Fill x = L(q) - L0 [m] and dx/dq (ncyl, nj) [m/rad]: dL/dq_k = d' (dp_rod - dp_base) / L; a motor's
-    x = gear q_j [rad] and dx/dq = gear e_j."""
+def _cylinder_terms(chain, q, R, p, w, o):
+    """(x, dxdq): x = L(q) - L0 [m] and dx/dq (ncyl, nj) [m/rad] from the kinematics at q: dL/dq_k = d' (dp_rod -
+    dp_base) / L; a motor's x = gear q_j [rad] and dx/dq = gear e_j."""
     pin_body, pin_pos, affects, L0 = chain.pin_body, chain.pin_pos, chain.affects, chain.L0
     nc = L0.shape[0]
     nj = chain.jbody.shape[0]
+    x = np.empty(nc, dtype=q.dtype)
+    dx = np.empty((nc, nj), dtype=q.dtype)
     dt = R.dtype
     pts = np.empty((2, 3), dtype=dt)
     dpts = np.empty((2, nj, 3), dtype=dt)
@@ -451,6 +449,7 @@ def _cylinder_terms(chain, q, R, p, w, o, x, dx):
         for k in range(nj):
             dx[c, k] = (v0 * (dpts[1, k, 0] - dpts[0, k, 0]) + v1 * (dpts[1, k, 1] - dpts[0, k, 1])
                         + v2 * (dpts[1, k, 2] - dpts[0, k, 2])) / L
+    return x, dx
 
 
 @njit(cache=True, inline='always')
@@ -538,11 +537,7 @@ def cylinder_geometry(chain, q):
         _, _, _, _, x, dx, _, _ = closed_chain_terms(chain, q)
         return x, dx
     R, p, w, o = kinematics(chain, q)
-    nc = chain.L0.shape[0]
-    nj = chain.jbody.shape[0]
-    x = np.empty(nc, dtype=q.dtype)
-    dx = np.empty((nc, nj), dtype=q.dtype)
-    _cylinder_terms(chain, q, R, p, w, o, x, dx)
+    x, dx = _cylinder_terms(chain, q, R, p, w, o)
     return x, dx
 
 
@@ -573,11 +568,7 @@ def configuration_terms(chain, q):
     if chain.dyad.shape[0] > 0:
         return closed_chain_terms(chain, q)
     R, p, w, o, Mc, ML, Gc, GL, dMc, dML = _model_terms(chain, q, True)
-    nc = chain.L0.shape[0]
-    nj = chain.jbody.shape[0]
-    x = np.empty(nc, dtype=q.dtype)
-    dx = np.empty((nc, nj), dtype=q.dtype)
-    _cylinder_terms(chain, q, R, p, w, o, x, dx)
+    x, dx = _cylinder_terms(chain, q, R, p, w, o)
     return Mc, ML, Gc, GL, x, dx, dMc, dML
 
 
