@@ -581,12 +581,12 @@ def plant_fields(items, option: str = "--plant", words: bool = False) -> dict:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise ValueError(f"{option} {item!r}: expected FIELD=VALUE")
-        if words and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", value.strip()) and value.strip() not in ("true", "false"):
-            out[key.strip()] = value.strip()
-            continue
         try:
             out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
         except tomllib.TOMLDecodeError:
+            if words and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", value.strip()):
+                out[key.strip()] = value.strip()
+                continue
             raise ValueError(f"{option} {item!r}: {value!r} is not a TOML value (a number or a list)") from None
     return out
 
